@@ -1,0 +1,78 @@
+"""The TensorDict keys of prism-rl: the public contract, defined in one place.
+
+Every module (env, transforms, models, trainer, evaluation) imports its keys from here.
+Shapes use ``N`` for the env batch, ``K`` for the human slots (14: the largest crowd any setting
+uses), ``A = K + 1`` for agent slots (robot in slot 0), ``R`` for LiDAR rays, ``T`` for history frames
+and ``D`` for the style-vector size.
+
+Observation (what a policy may read):
+
+- ``OBS_ROBOT`` ``[N, 5]``: HEIGHT's robot node ``[px, py, gx, gy, theta]`` in the arena frame
+  (origin at the arena centre, metres / radians).
+- ``OBS_ROBOT_VELOCITY`` ``[N, 2]``: the robot's unicycle state ``[v, omega]`` (m/s, rad/s).
+- ``OBS_HUMANS`` ``[N, K, 4]``: per visible human ``[rel px, rel py, vx, vy]`` in the robot frame
+  (x forward, y left), rows sorted by distance, zero padded.
+- ``OBS_HUMAN_MASK`` ``[N, K]`` bool: the row holds a present and visible human.
+- ``OBS_HUMAN_SLOT`` ``[N, K]`` int64: the ``agents`` slot (1..K) of each row, -1 for padding rows.
+- ``OBS_LIDAR`` ``[N, R]``: ranges in metres (walls and furniture only).
+
+Ground truth for PRISM (per agent slot, robot in slot 0):
+
+- ``AGENTS_POSITION`` ``[N, A, 2]`` arena frame; ``AGENTS_VELOCITY`` ``[N, A, 2]`` finite differences
+  of consecutive positions (zero at reset); ``AGENTS_VALID`` ``[N, A]`` bool;
+  ``AGENTS_ID`` ``[N, A]`` int64, stable within an episode, new for every episode, -1 for padding.
+- ``AGENTS_STIFFNESS`` ``[N, A]`` float: privileged mu (NaN for the robot and padding).
+
+Episode statistics ``("episode", name)`` ``[N, 1]`` (running values; final when ``done``):
+see :data:`EPISODE_STATS`.
+
+PRISM transform outputs: ``PRISM_HISTORY`` ``[*, A, T, 4]``, ``PRISM_HISTORY_MASK`` ``[*, A, T]``,
+``PRISM_Z_RAW`` ``[*, A, D]``, ``PRISM_FRESH`` ``[*, A]``, ``PRISM_Z`` ``[*, A, D]``,
+``PRISM_ALPHA`` ``[*, A]``.
+"""
+
+from __future__ import annotations
+
+OBSERVATION = "observation"
+OBS_ROBOT = (OBSERVATION, "robot")
+OBS_ROBOT_VELOCITY = (OBSERVATION, "robot_velocity")
+OBS_HUMANS = (OBSERVATION, "humans")
+OBS_HUMAN_MASK = (OBSERVATION, "human_mask")
+OBS_HUMAN_SLOT = (OBSERVATION, "human_slot")
+OBS_LIDAR = (OBSERVATION, "lidar")
+
+AGENTS = "agents"
+AGENTS_POSITION = (AGENTS, "position")
+AGENTS_VELOCITY = (AGENTS, "velocity")
+AGENTS_VALID = (AGENTS, "valid")
+AGENTS_ID = (AGENTS, "id")
+AGENTS_STIFFNESS = (AGENTS, "stiffness")
+
+ACTION = "action"
+REWARD = "reward"
+DONE = "done"
+TERMINATED = "terminated"
+TRUNCATED = "truncated"
+
+EPISODE = "episode"
+#: Boolean outcome flags, exactly one is True when an episode ends.
+EPISODE_OUTCOMES = ("success", "collision_human", "collision_obstacle", "timeout")
+#: Float statistics: seconds, metres, metres (robot-to-human surface distance), fraction of steps.
+EPISODE_METRICS = ("nav_time", "path_length", "min_human_distance", "intrusion_ratio")
+EPISODE_STATS = EPISODE_OUTCOMES + EPISODE_METRICS
+
+
+def episode_key(name: str) -> tuple[str, str]:
+    """``("episode", name)`` for a name in :data:`EPISODE_STATS`."""
+    if name not in EPISODE_STATS:
+        raise KeyError(f"episode stat {name!r} unknown; valid names: {', '.join(EPISODE_STATS)}")
+    return (EPISODE, name)
+
+
+PRISM = "prism"
+PRISM_HISTORY = (PRISM, "history")
+PRISM_HISTORY_MASK = (PRISM, "history_mask")
+PRISM_Z_RAW = (PRISM, "z_raw")
+PRISM_FRESH = (PRISM, "fresh")
+PRISM_Z = (PRISM, "z")
+PRISM_ALPHA = (PRISM, "alpha")
