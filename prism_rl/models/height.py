@@ -1,0 +1,522 @@
+"""The HEIGHT actor-critic as TensorDict modules, in three input variants.
+
+The network of REFERENCE section 2 (HEIGHT, Liu et al. 2024)::
+
+    robot node  -> Linear(R_in, 64)+ReLU ----------------------+--> Linear(64, 32)+ReLU ------+
+    humans [K,F]-> Linear(F, 128)+ReLU -> self-attention(8 heads,        |                    |
+                   key padding mask) -> Linear(128, 64)+ReLU --> robot-human attention     concat (128)
+                                          (query: robot 64, 1 head, masked softmax)          |
+                                          -> weighted sum (64) -> Linear(64, 32)+ReLU -------+
+    LiDAR [R]   -> Conv1d 1-16-32-32-32 (k 10/5/5/5, s 2, ReLU) -> Linear(., 64)+ReLU -------+
+                                                                                             v
+                                                      GRU(128), hidden reset on ``is_init``
+                                                   /                                 \\
+                         actor MLP 256-256 tanh -> Categorical(9)       critic MLP 256-256 tanh -> 1
+                         (or TanhNormal over (v, omega))
+
+The three variants differ only in the per-human feature row ``F``:
+
+- ``height``: ``[rel px, rel py, vx, vy]`` (``F = 4``, the baseline);
+- ``prism``: ``[geometry ; Linear(D -> 8)(z) ; alpha]`` (``F = 13``) where ``z`` and ``alpha`` come from
+  ``("prism", "z")`` ``[*, A, D]`` and ``("prism", "alpha")`` ``[*, A]`` (written by the PRISM transforms)
+  joined to each row through ``("observation", "human_slot")``. ``z`` is detached inside the network:
+  the PPO gradient trains the projection and never reaches the encoder;
+- ``oracle``: ``[geometry ; mu]`` (``F = 5``) with the true stiffness ``("agents", "stiffness")``
+  ``[*, A]`` joined the same way: the control the paper lacks.
+
+Robot node: with ``robot_features="goal_frame"`` (the default) ``[px, py, gx, gy, theta]`` and
+``[v, omega]`` become ``[gx_r, gy_r, |g - p|, v, omega]`` with the goal expressed in the robot frame
+(x forward, y left), which makes the policy invariant to where in the arena the episode happens;
+``robot_features="raw"`` feeds ``[px, py, gx, gy, theta, v, omega]`` unchanged. The choice is the same
+for all variants.
+
+Masking: padded rows are zeroed before anything reads them, keys of padded rows are masked in the
+human-human attention and get weight exactly zero in the robot-human attention, so their content never
+changes an output. An env with no visible human gets a zero crowd vector (no NaN from an all-masked
+softmax).
+
+All modules accept any leading batch shape ``[*B]`` (``[N]`` while collecting, ``[N, T]`` in the loss
+under :class:`torchrl.modules.set_recurrent_mode`).
+
+Examples:
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> from prism_rl.models.height import HeightConfig, HeightActorCritic
+    >>> net = HeightActorCritic(HeightConfig(variant="height"))
+    >>> td = TensorDict({"observation": {
+    ...     "robot": torch.zeros(3, 5), "robot_velocity": torch.zeros(3, 2),
+    ...     "humans": torch.zeros(3, 14, 4), "human_mask": torch.zeros(3, 14, dtype=torch.bool),
+    ...     "human_slot": torch.full((3, 14), -1), "lidar": torch.full((3, 180), 5.0)},
+    ...     "is_init": torch.ones(3, 1, dtype=torch.bool)}, batch_size=[3])
+    >>> out = net.actor(td)
+    >>> out["action"].shape, out["action_log_prob"].shape, out[("next", "recurrent_state")].shape
+    (torch.Size([3]), torch.Size([3]), torch.Size([3, 1, 128]))
+    >>> net.critic(td)["state_value"].shape
+    torch.Size([3, 1])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded, Categorical as CategoricalSpec, TensorSpec
+from torchrl.modules import (
+    MLP,
+    ActorValueOperator,
+    GRUModule,
+    ProbabilisticActor,
+    TanhNormal,
+    ValueOperator,
+)
+from torch.distributions import Categorical as CategoricalDist
+
+from prism_rl.keys import (
+    ACTION,
+    AGENTS_STIFFNESS,
+    OBS_HUMAN_MASK,
+    OBS_HUMAN_SLOT,
+    OBS_HUMANS,
+    OBS_LIDAR,
+    OBS_ROBOT,
+    OBS_ROBOT_VELOCITY,
+    PRISM_ALPHA,
+    PRISM_Z,
+)
+
+__all__ = [
+    "VARIANTS",
+    "ACTION_HEADS",
+    "ROBOT_FEATURES",
+    "EMBEDDING_KEY",
+    "FEATURES_KEY",
+    "RECURRENT_STATE_KEY",
+    "IS_INIT_KEY",
+    "STATE_VALUE_KEY",
+    "HeightConfig",
+    "HeightEmbedding",
+    "HeightActorCritic",
+    "make_height_actor_critic",
+    "variant_in_keys",
+]
+
+#: Policy input variants (config ``policy.variant``).
+VARIANTS = ("height", "prism", "oracle")
+#: Action heads (config ``policy.action_head``).
+ACTION_HEADS = ("discrete", "continuous")
+#: Robot-node featurisations (config ``policy.robot_features``).
+ROBOT_FEATURES = ("goal_frame", "raw")
+
+#: ``[*B, 128]`` concatenation [robot | crowd | lidar] that enters the GRU.
+EMBEDDING_KEY = ("height", "embedding")
+#: ``[*B, gru_hidden]`` GRU output read by both heads.
+FEATURES_KEY = ("height", "features")
+#: ``[*B, num_layers, gru_hidden]`` recurrent state, primed on the env by :meth:`HeightActorCritic.make_primer`.
+RECURRENT_STATE_KEY = "recurrent_state"
+#: ``[*B, 1]`` bool, written by :class:`torchrl.envs.InitTracker`.
+IS_INIT_KEY = "is_init"
+STATE_VALUE_KEY = "state_value"
+LOGITS_KEY = "logits"
+LOC_KEY = "loc"
+SCALE_KEY = "scale"
+
+
+@dataclass
+class HeightConfig:
+    """Hyperparameters of the HEIGHT actor-critic (mirrored by ``conf/policy/*.yaml``).
+
+    Attributes:
+        variant: ``height`` (geometry only), ``prism`` (+ projected style vector and confidence) or
+            ``oracle`` (+ true stiffness mu).
+        action_head: ``discrete`` (Categorical over ``num_actions``, HEIGHT's 9 (dv, dw) increments) or
+            ``continuous`` (TanhNormal over ``continuous_low``..``continuous_high``, or the env's
+            bounded action spec when one is given to the builder).
+        num_actions: size of the discrete action set.
+        continuous_low / continuous_high: fallback bounds of the continuous action (v m/s, omega rad/s).
+        robot_features: ``goal_frame`` or ``raw`` (see the module docstring).
+        human_geometry_dim: per-human geometric features ``[rel px, rel py, vx, vy]``.
+        style_dim: ``D``, size of ``("prism", "z")`` (must match the encoder; ``prism`` only).
+        style_proj_dim: size of the learnt projection of ``z`` (the paper's 8).
+        robot_embed_dim: robot node embedding, also the robot-human attention query input.
+        robot_out_dim: robot share of the GRU input.
+        human_embed_dim / human_heads: human-human self-attention width and heads.
+        human_out_dim: per-human embedding after the self-attention.
+        attn_dim: robot-human attention key/query size.
+        crowd_out_dim: crowd share of the GRU input.
+        lidar_rays: number of LiDAR ranges ``R``.
+        lidar_scale: metres; ranges are divided by this before the convolutions.
+        lidar_channels / lidar_kernels / lidar_strides: the Conv1d stack.
+        lidar_out_dim: LiDAR share of the GRU input.
+        gru_hidden: GRU hidden size; ``gru_layers`` its depth.
+        actor_cells / critic_cells: hidden widths of the tanh MLP heads.
+        init_gain: orthogonal-init gain of hidden linear layers of the heads.
+        actor_out_gain / critic_out_gain: orthogonal-init gain of the output layers (small actor gain
+            gives a near-uniform initial policy).
+    """
+
+    variant: str = "height"
+    action_head: str = "discrete"
+    num_actions: int = 9
+    continuous_low: tuple[float, float] = (-0.5, -1.0)
+    continuous_high: tuple[float, float] = (0.5, 1.0)
+    robot_features: str = "goal_frame"
+    human_geometry_dim: int = 4
+    style_dim: int = 128
+    style_proj_dim: int = 8
+    robot_embed_dim: int = 64
+    robot_out_dim: int = 32
+    human_embed_dim: int = 128
+    human_heads: int = 8
+    human_out_dim: int = 64
+    attn_dim: int = 64
+    crowd_out_dim: int = 32
+    lidar_rays: int = 180
+    lidar_scale: float = 5.0
+    lidar_channels: tuple[int, ...] = (16, 32, 32, 32)
+    lidar_kernels: tuple[int, ...] = (10, 5, 5, 5)
+    lidar_strides: tuple[int, ...] = (2, 2, 2, 2)
+    lidar_out_dim: int = 64
+    gru_hidden: int = 128
+    gru_layers: int = 1
+    actor_cells: tuple[int, ...] = (256, 256)
+    critic_cells: tuple[int, ...] = (256, 256)
+    init_gain: float = math.sqrt(2.0)
+    actor_out_gain: float = 0.01
+    critic_out_gain: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("lidar_channels", "lidar_kernels", "lidar_strides", "actor_cells", "critic_cells",
+                     "continuous_low", "continuous_high"):
+            setattr(self, name, tuple(getattr(self, name)))
+        self.validate()
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "HeightConfig":
+        """Build from a (Hydra) mapping, refusing unknown field names."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"policy: unknown field(s) {unknown}; known fields: {sorted(known)}")
+        return cls(**dict(values))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the field and its allowed values on a bad setting."""
+        if self.variant not in VARIANTS:
+            raise ValueError(f"policy.variant={self.variant!r} unknown; allowed: {', '.join(VARIANTS)}")
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(
+                f"policy.action_head={self.action_head!r} unknown; allowed: {', '.join(ACTION_HEADS)}")
+        if self.robot_features not in ROBOT_FEATURES:
+            raise ValueError(
+                f"policy.robot_features={self.robot_features!r} unknown; allowed: {', '.join(ROBOT_FEATURES)}")
+        positive = ("num_actions", "human_geometry_dim", "style_dim", "style_proj_dim", "robot_embed_dim",
+                    "robot_out_dim", "human_embed_dim", "human_heads", "human_out_dim", "attn_dim",
+                    "crowd_out_dim", "lidar_rays", "lidar_out_dim", "gru_hidden", "gru_layers")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or value <= 0:
+                raise ValueError(f"policy.{name}={value!r} must be a positive integer")
+        if not self.lidar_scale > 0:
+            raise ValueError(f"policy.lidar_scale={self.lidar_scale!r} must be > 0 (metres)")
+        if self.human_embed_dim % self.human_heads:
+            raise ValueError(
+                f"policy.human_embed_dim={self.human_embed_dim} must be divisible by "
+                f"policy.human_heads={self.human_heads}")
+        n = len(self.lidar_channels)
+        if n == 0 or len(self.lidar_kernels) != n or len(self.lidar_strides) != n:
+            raise ValueError("policy.lidar_channels, lidar_kernels and lidar_strides must be non-empty "
+                             f"and equally long; got {self.lidar_channels}, {self.lidar_kernels}, "
+                             f"{self.lidar_strides}")
+        if _conv_out_len(self.lidar_rays, self.lidar_kernels, self.lidar_strides) <= 0:
+            raise ValueError(f"policy.lidar_rays={self.lidar_rays} too short for the Conv1d stack")
+        if len(self.continuous_low) != len(self.continuous_high) or any(
+                lo >= hi for lo, hi in zip(self.continuous_low, self.continuous_high)):
+            raise ValueError("policy.continuous_low must be element-wise below policy.continuous_high; got "
+                             f"{self.continuous_low} and {self.continuous_high}")
+
+    @property
+    def human_feature_dim(self) -> int:
+        """``F``: per-human row width for this variant."""
+        extra = {"height": 0, "prism": self.style_proj_dim + 1, "oracle": 1}[self.variant]
+        return self.human_geometry_dim + extra
+
+    @property
+    def robot_feature_dim(self) -> int:
+        return 5 if self.robot_features == "goal_frame" else 7
+
+
+def variant_in_keys(variant: str) -> list:
+    """The TensorDict keys the embedding of ``variant`` reads (besides ``is_init`` and the GRU state)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"policy.variant={variant!r} unknown; allowed: {', '.join(VARIANTS)}")
+    keys = [OBS_ROBOT, OBS_ROBOT_VELOCITY, OBS_HUMANS, OBS_HUMAN_MASK, OBS_LIDAR]
+    if variant == "prism":
+        keys += [OBS_HUMAN_SLOT, PRISM_Z, PRISM_ALPHA]
+    elif variant == "oracle":
+        keys += [OBS_HUMAN_SLOT, AGENTS_STIFFNESS]
+    return keys
+
+
+def _conv_out_len(length: int, kernels: Sequence[int], strides: Sequence[int]) -> int:
+    for k, s in zip(kernels, strides):
+        length = (length - k) // s + 1
+    return length
+
+
+def _gather_slots(values: torch.Tensor, slot: torch.Tensor) -> torch.Tensor:
+    """Per-row values from per-agent values.
+
+    Args:
+        values: ``[*B, A, *E]`` per agent slot.
+        slot: ``[*B, K]`` int64 agent slot of each row (-1 for padding; clamped, mask afterwards).
+
+    Returns:
+        ``[*B, K, *E]``.
+    """
+    idx = slot.clamp(min=0, max=values.shape[slot.dim() - 1] - 1)
+    extra = values.shape[slot.dim():]
+    idx = idx.reshape(*idx.shape, *([1] * len(extra))).expand(*idx.shape, *extra)
+    return values.gather(slot.dim() - 1, idx)
+
+
+class HeightEmbedding(nn.Module):
+    """Everything below the GRU: robot node, crowd attention and LiDAR, concatenated.
+
+    ``forward(robot, robot_velocity, humans, human_mask, lidar, *extra)`` with
+    ``extra = (human_slot, z, alpha)`` for ``prism`` and ``(human_slot, stiffness)`` for ``oracle``.
+
+    Shapes: robot ``[*B, 5]``, robot_velocity ``[*B, 2]``, humans ``[*B, K, 4]``, human_mask ``[*B, K]``,
+    lidar ``[*B, R]``, human_slot ``[*B, K]``, z ``[*B, A, D]``, alpha ``[*B, A]``, stiffness ``[*B, A]``.
+    Returns ``[*B, robot_out_dim + crowd_out_dim + lidar_out_dim]``.
+    """
+
+    def __init__(self, config: HeightConfig):
+        super().__init__()
+        c = self.config = config
+        self.robot_embed = nn.Sequential(nn.Linear(c.robot_feature_dim, c.robot_embed_dim), nn.ReLU())
+        self.robot_out = nn.Sequential(nn.Linear(c.robot_embed_dim, c.robot_out_dim), nn.ReLU())
+        self.style_proj = nn.Linear(c.style_dim, c.style_proj_dim) if c.variant == "prism" else None
+        self.human_embed = nn.Sequential(nn.Linear(c.human_feature_dim, c.human_embed_dim), nn.ReLU())
+        self.human_attn = nn.MultiheadAttention(c.human_embed_dim, c.human_heads, batch_first=True)
+        self.human_out = nn.Sequential(nn.Linear(c.human_embed_dim, c.human_out_dim), nn.ReLU())
+        self.query = nn.Linear(c.robot_embed_dim, c.attn_dim)
+        self.key = nn.Linear(c.human_out_dim, c.attn_dim)
+        self.crowd_out = nn.Sequential(nn.Linear(c.human_out_dim, c.crowd_out_dim), nn.ReLU())
+        convs: list[nn.Module] = []
+        channels = 1
+        for out_ch, k, s in zip(c.lidar_channels, c.lidar_kernels, c.lidar_strides):
+            convs += [nn.Conv1d(channels, out_ch, k, s), nn.ReLU()]
+            channels = out_ch
+        self.lidar_conv = nn.Sequential(*convs)
+        flat = channels * _conv_out_len(c.lidar_rays, c.lidar_kernels, c.lidar_strides)
+        self.lidar_out = nn.Sequential(nn.Linear(flat, c.lidar_out_dim), nn.ReLU())
+
+    @property
+    def out_dim(self) -> int:
+        c = self.config
+        return c.robot_out_dim + c.crowd_out_dim + c.lidar_out_dim
+
+    def robot_node(self, robot: torch.Tensor, robot_velocity: torch.Tensor) -> torch.Tensor:
+        """``[*B, 5], [*B, 2] -> [*B, robot_feature_dim]``."""
+        if self.config.robot_features == "raw":
+            return torch.cat([robot, robot_velocity], -1)
+        px, py, gx, gy, theta = robot.unbind(-1)
+        dx, dy = gx - px, gy - py
+        cos, sin = torch.cos(theta), torch.sin(theta)
+        gx_r = cos * dx + sin * dy
+        gy_r = -sin * dx + cos * dy
+        dist = torch.sqrt(dx * dx + dy * dy)
+        return torch.cat([torch.stack([gx_r, gy_r, dist], -1), robot_velocity], -1)
+
+    def human_rows(self, humans: torch.Tensor, valid: torch.Tensor, extra: Sequence[torch.Tensor]):
+        """``[*B, K, 4] -> [*B, K, F]``: geometry plus the variant's extra values, zero on padding."""
+        rows = [humans]
+        c = self.config
+        if c.variant == "prism":
+            slot, z, alpha = extra
+            z_rows = _gather_slots(z.detach(), slot)  # detach: no gradient reaches the encoder
+            a_rows = _gather_slots(alpha.detach(), slot)
+            proj = self.style_proj(torch.where(valid.unsqueeze(-1), z_rows, 0.0))
+            rows += [proj, a_rows.unsqueeze(-1)]
+        elif c.variant == "oracle":
+            slot, stiffness = extra
+            rows.append(_gather_slots(stiffness, slot).unsqueeze(-1))
+        out = torch.cat(rows, -1)
+        # torch.where (not a product) so NaN/garbage in padded rows cannot leak
+        return torch.where(valid.unsqueeze(-1), out, 0.0)
+
+    def forward(self, robot, robot_velocity, humans, human_mask, lidar, *extra) -> torch.Tensor:
+        c = self.config
+        batch = robot.shape[:-1]
+        expected = {"prism": 3, "oracle": 2, "height": 0}[c.variant]
+        if len(extra) != expected:
+            raise TypeError(f"variant {c.variant!r} expects {expected} extra inputs, got {len(extra)}")
+        valid = human_mask.bool()
+        if c.variant != "height":
+            valid = valid & (extra[0] >= 0)
+        k = humans.shape[-2]
+
+        r = self.robot_embed(self.robot_node(robot, robot_velocity))  # [*B, Er]
+
+        rows = self.human_rows(humans, valid, extra)  # [*B, K, F]
+        h = self.human_embed(rows).reshape(-1, k, c.human_embed_dim)  # [M, K, Eh]
+        valid_flat = valid.reshape(-1, k)
+        any_valid = valid_flat.any(-1, keepdim=True)
+        # an env without visible humans: unmask its (zeroed) rows so the softmax stays finite;
+        # its crowd vector is zeroed below anyway
+        pad = ~valid_flat & any_valid
+        h, _ = self.human_attn(h, h, h, key_padding_mask=pad, need_weights=False)
+        h = self.human_out(h)  # [M, K, Eo]
+        h = torch.where(valid_flat.unsqueeze(-1), h, 0.0)
+
+        q = self.query(r).reshape(-1, 1, c.attn_dim)  # [M, 1, Ea]
+        keys = self.key(h)  # [M, K, Ea]
+        scores = (q * keys).sum(-1) / math.sqrt(c.attn_dim)  # [M, K]
+        scores = scores.masked_fill(~valid_flat, torch.finfo(scores.dtype).min)
+        weights = torch.softmax(scores, -1) * valid_flat  # exact zeros on padding / empty envs
+        crowd = (weights.unsqueeze(-1) * h).sum(-2).reshape(*batch, c.human_out_dim)
+
+        scan = (lidar / c.lidar_scale).reshape(-1, 1, lidar.shape[-1])
+        lid = self.lidar_out(self.lidar_conv(scan).flatten(1)).reshape(*batch, c.lidar_out_dim)
+
+        return torch.cat([self.robot_out(r), self.crowd_out(crowd), lid], -1)
+
+
+class ResetRecurrentState(TensorDictModuleBase):
+    """Zero the stored GRU state where ``is_init`` is set, before the GRU reads it.
+
+    The GRU's sequential mode already ignores the state at ``is_init``; its recurrent (sequence) mode
+    starts each trajectory segment from the *stored* state, which is zero only if the env's primer
+    reset it. Zeroing here makes both modes agree whatever wrote the data.
+    ``recurrent_state`` ``[*B, L, H]``, ``is_init`` ``[*B, 1]``; a missing state is left missing.
+    """
+
+    def __init__(self, state_key=RECURRENT_STATE_KEY, is_init_key=IS_INIT_KEY):
+        super().__init__()
+        self.in_keys = [state_key, is_init_key]
+        self.out_keys = [state_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state_key, init_key = self.in_keys
+        state = tensordict.get(state_key, None)
+        if state is not None:
+            init = tensordict.get(init_key).reshape(*state.shape[: tensordict.batch_dims], 1, 1)
+            tensordict.set(state_key, torch.where(init, torch.zeros((), dtype=state.dtype), state))
+        return tensordict
+
+
+def _orthogonal_mlp(mlp: nn.Module, hidden_gain: float, out_gain: float) -> nn.Module:
+    linears = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
+    for i, layer in enumerate(linears):
+        nn.init.orthogonal_(layer.weight, gain=out_gain if i == len(linears) - 1 else hidden_gain)
+        nn.init.zeros_(layer.bias)
+    return mlp
+
+
+class HeightActorCritic(nn.Module):
+    """HEIGHT actor-critic: a shared trunk (embedding + GRU) and actor / critic heads.
+
+    Attributes:
+        operator: :class:`torchrl.modules.ActorValueOperator` (the only registered child; its
+            ``state_dict`` is the checkpoint of the network).
+        actor: ProbabilisticActor sequence (trunk + policy head) writing ``action`` and
+            ``action_log_prob``; give it to the Collector and ``ClipPPOLoss``.
+        critic: value sequence (trunk + value head) writing ``state_value`` ``[*B, 1]``.
+        gru: the :class:`torchrl.modules.GRUModule` (``make_primer()`` registers its state on the env).
+
+    Args:
+        config: :class:`HeightConfig`.
+        action_spec: optional env action spec. Discrete: its ``n`` must equal ``config.num_actions``.
+            Continuous: a ``Bounded`` spec whose bounds replace ``continuous_low/high``.
+    """
+
+    def __init__(self, config: HeightConfig, action_spec: TensorSpec | None = None):
+        super().__init__()
+        config.validate()
+        self.config = config
+        c = config
+        embedding = HeightEmbedding(c)
+        embed_module = TensorDictModule(embedding, in_keys=variant_in_keys(c.variant), out_keys=[EMBEDDING_KEY])
+        gru = GRUModule(
+            input_size=embedding.out_dim,
+            hidden_size=c.gru_hidden,
+            num_layers=c.gru_layers,
+            in_keys=[EMBEDDING_KEY, RECURRENT_STATE_KEY, IS_INIT_KEY],
+            out_keys=[FEATURES_KEY, ("next", RECURRENT_STATE_KEY)],
+        )
+        common = TensorDictSequential(embed_module, ResetRecurrentState(), gru)
+
+        if c.action_head == "discrete":
+            spec = action_spec if action_spec is not None else CategoricalSpec(c.num_actions)
+            n = getattr(spec, "n", None)
+            if n is None and hasattr(spec, "space"):
+                n = getattr(spec.space, "n", None)
+            if n != c.num_actions:
+                raise ValueError(f"policy.num_actions={c.num_actions} but the env's action spec has {n} actions")
+            mlp = _orthogonal_mlp(
+                MLP(in_features=c.gru_hidden, out_features=c.num_actions, num_cells=list(c.actor_cells),
+                    activation_class=nn.Tanh), c.init_gain, c.actor_out_gain)
+            head = TensorDictModule(mlp, in_keys=[FEATURES_KEY], out_keys=[LOGITS_KEY])
+            policy = ProbabilisticActor(
+                head, in_keys=[LOGITS_KEY], out_keys=[ACTION], spec=spec,
+                distribution_class=CategoricalDist, return_log_prob=True)
+        else:
+            if action_spec is not None:
+                low = action_spec.space.low.to(torch.float32)
+                high = action_spec.space.high.to(torch.float32)
+                spec = action_spec
+            else:
+                low = torch.tensor(c.continuous_low, dtype=torch.float32)
+                high = torch.tensor(c.continuous_high, dtype=torch.float32)
+                spec = Bounded(low=low, high=high, shape=low.shape)
+            dim = low.shape[-1]
+            mlp = _orthogonal_mlp(
+                MLP(in_features=c.gru_hidden, out_features=2 * dim, num_cells=list(c.actor_cells),
+                    activation_class=nn.Tanh), c.init_gain, c.actor_out_gain)
+            head = TensorDictModule(nn.Sequential(mlp, NormalParamExtractor()), in_keys=[FEATURES_KEY],
+                                    out_keys=[LOC_KEY, SCALE_KEY])
+            policy = ProbabilisticActor(
+                head, in_keys=[LOC_KEY, SCALE_KEY], out_keys=[ACTION], spec=spec,
+                distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
+                return_log_prob=True)
+        value_mlp = _orthogonal_mlp(
+            MLP(in_features=c.gru_hidden, out_features=1, num_cells=list(c.critic_cells),
+                activation_class=nn.Tanh), c.init_gain, c.critic_out_gain)
+        value = ValueOperator(value_mlp, in_keys=[FEATURES_KEY], out_keys=[STATE_VALUE_KEY])
+
+        self.operator = ActorValueOperator(common, policy, value)
+        # plain attributes (not registered twice in the state dict)
+        self.__dict__["actor"] = self.operator.get_policy_operator()
+        self.__dict__["critic"] = self.operator.get_value_operator()
+        self.__dict__["gru"] = gru
+        self.__dict__["embedding"] = embedding
+
+    @property
+    def in_keys(self) -> list:
+        """Keys read from the env (observation keys, the recurrent state and ``is_init``)."""
+        return list(self.actor.in_keys)
+
+    def make_primer(self):
+        """The :class:`torchrl.envs.TensorDictPrimer` for the GRU state (append it to the env)."""
+        return self.gru.make_tensordict_primer()
+
+    def signature(self) -> dict[str, Any]:
+        """What a checkpoint must match to be loadable into this network."""
+        return {"variant": self.config.variant, "style_dim": self.config.style_dim,
+                "action_head": self.config.action_head, "config": self.config.to_dict()}
+
+
+def make_height_actor_critic(config: HeightConfig | dict, action_spec: TensorSpec | None = None
+                             ) -> HeightActorCritic:
+    """Build the HEIGHT actor-critic of ``config`` (a :class:`HeightConfig` or a mapping of its fields)."""
+    if not isinstance(config, HeightConfig):
+        config = HeightConfig.from_dict(dict(config))
+    return HeightActorCritic(config, action_spec)
