@@ -6,3 +6,14 @@ Keys of the public TensorDict contract live in :mod:`prism_rl.keys`.
 """
 
 __version__ = "0.1.0"
+
+
+def _register_gymnasium() -> None:
+    """Register ``prism_rl/CrowdNav-v0`` (a single env for other RL libraries) with gymnasium."""
+    import gymnasium
+
+    if "prism_rl/CrowdNav-v0" not in gymnasium.registry:
+        gymnasium.register(id="prism_rl/CrowdNav-v0", entry_point="prism_rl.gym_env:CrowdNavGymEnv")
+
+
+_register_gymnasium()

@@ -1,0 +1,6 @@
+# Setting `train` (the training distribution; PRISM paper section 4.1): 5-9 humans, 8-12 furniture boxes.
+# Keys are prism_rl.sim.SimConfig fields (see its docstrings); add any field here to override it,
+# e.g. `robot_visible_fraction: 0.2` (HEIGHT's value) or `action_space: continuous`.
+setting: train
+num_humans: [5, 9]
+num_boxes: [8, 12]

@@ -1,0 +1,65 @@
+"""``prism-rl`` command line: ``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``.
+
+``rollout`` drives ``CrowdNavEnv`` with a uniformly random policy and prints every finished
+episode's outcome and statistics, then the outcome rates.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+import torch
+
+from prism_rl import keys
+
+
+def rollout(setting: str, num_envs: int, steps: int, seed: int) -> list[dict]:
+    """Random-policy episodes: one dict of ``("episode", name)`` values per finished episode."""
+    from prism_rl.envs import CrowdNavEnv
+
+    env = CrowdNavEnv(num_envs=num_envs, setting=setting, seed=seed)
+    gen = torch.Generator().manual_seed(seed)
+    td = env.reset()
+    episodes = []
+    for _ in range(steps):
+        td["action"] = torch.randint(0, 9, (num_envs,), generator=gen)
+        out, td = env.step_and_maybe_reset(td)
+        done = out["next", keys.DONE].squeeze(-1)
+        for i in torch.nonzero(done).flatten().tolist():
+            stats = {name: out["next", keys.EPISODE, name][i].item() for name in keys.EPISODE_STATS}
+            stats["env"] = i
+            episodes.append(stats)
+    env.close()
+    return episodes
+
+
+def _rollout_main(args) -> None:
+    episodes = rollout(args.setting, args.num_envs, args.steps, args.seed)
+    print(f"random policy, setting={args.setting}, {args.num_envs} envs x {args.steps} steps: "
+          f"{len(episodes)} finished episodes")
+    print(f"{'env':>4} {'outcome':<19} {'nav_time':>8} {'path':>6} {'min_d':>6} {'intrus':>6}")
+    for ep in episodes:
+        outcome = next(name for name in keys.EPISODE_OUTCOMES if ep[name])
+        print(f"{ep['env']:>4} {outcome:<19} {ep['nav_time']:8.1f} {ep['path_length']:6.2f} "
+              f"{ep['min_human_distance']:6.2f} {ep['intrusion_ratio']:6.2f}")
+    counts = Counter(next(n for n in keys.EPISODE_OUTCOMES if ep[n]) for ep in episodes)
+    total = max(len(episodes), 1)
+    print("rates: " + ", ".join(f"{name} {counts[name] / total:.2f}" for name in keys.EPISODE_OUTCOMES))
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="prism-rl")
+    sub = parser.add_subparsers(dest="command", required=True)
+    ro = sub.add_parser("rollout", help="random-policy rollout printing episode outcomes")
+    ro.add_argument("--setting", default="train")
+    ro.add_argument("--num-envs", type=int, default=4)
+    ro.add_argument("--steps", type=int, default=500)
+    ro.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.command == "rollout":
+        _rollout_main(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,24 @@
+"""Crowd simulator: numpy, PyBullet and ORCA (pyrvo); no torch.
+
+Examples:
+    >>> import numpy as np
+    >>> from prism_rl.sim import Scenario, World, make_config, sample_scenario
+    >>> cfg = make_config("train")
+    >>> sc = sample_scenario(np.random.default_rng(0), cfg)
+    >>> world = World(cfg, num_envs=1)
+    >>> world.reset([0], [sc])
+    >>> out = world.step(np.array([7]))
+    >>> world.observe()["lidar"].shape
+    (1, 180)
+    >>> world.close()
+"""
+
+from prism_rl.sim.config import ACTION_SPACES, SETTINGS, SimConfig, make_config
+from prism_rl.sim.crowd import Crowd, orca_parameters
+from prism_rl.sim.scenario import PlacementError, Scenario, place_boxes, sample_scenario, wall_boxes
+from prism_rl.sim.world import OUTCOMES, World
+
+__all__ = [
+    "ACTION_SPACES", "SETTINGS", "SimConfig", "make_config", "Crowd", "orca_parameters", "PlacementError",
+    "Scenario", "place_boxes", "sample_scenario", "wall_boxes", "OUTCOMES", "World",
+]
