@@ -281,12 +281,10 @@ def test_unknown_option_lists_valid_ones():
 def test_wrong_action_shape_raises():
     env = CrowdNavEnv(num_envs=2, seed=0)
     td = env.reset()
-    td.set("action", torch.zeros(2, 3, dtype=torch.int64))
     with pytest.raises(ValueError, match=r"action must have shape \[2\]"):
-        env._step(td)
-    td.set("action", torch.tensor([0, 9]))
+        env.step(td.clone().set("action", torch.zeros(2, 3, dtype=torch.int64)))
     with pytest.raises(ValueError, match=r"action indices must lie in \[0, 9\)"):
-        env._step(td)
+        env.step(td.clone().set("action", torch.tensor([0, 9])))
     env.close()
 
 
@@ -305,3 +303,26 @@ def test_gymnasium_make():
     obs3, _ = env2.reset(seed=0)
     np.testing.assert_array_equal(obs2["robot"], obs3["robot"])
     env.close(), env2.close()
+
+
+def test_tiled_arenas_never_see_each_other():
+    # env 1 has a blind human walking through the arena-frame point where env 0's robot stands still
+    still = scenario(robot=(0.0, 0.0), goal=(3.0, 3.0))
+    walker = scenario(robot=(-3.0, -3.0), goal=(3.0, -3.0), humans=[(2.0, 0.0)], goals=[(-4.0, 0.0)], sees=[False])
+    env = CrowdNavEnv(num_envs=2, scenarios=[still, walker])
+    td = env.reset()
+    for _ in range(80):
+        td["action"] = torch.tensor([4, 4])
+        td = env.step(td)["next"]
+        assert not td["done"][0].item(), "env 0 saw a body of env 1"
+    assert td[keys.AGENTS_POSITION][1, 1, 0].item() < -1.0, "env 1's human walked through (0, 0)"
+    env.close()
+
+
+def test_inside_serial_env():
+    from torchrl.envs import SerialEnv
+
+    env = SerialEnv(2, lambda: CrowdNavEnv(num_envs=2, seed=0))
+    check_env_specs(env)
+    assert env.rollout(3)[keys.OBS_HUMANS].shape == (2, 2, 3, 14, 4)  # [workers, envs, time, K, 4]
+    env.close()
