@@ -74,6 +74,9 @@ class CrowdNavEnv(EnvBase):
         self.num_envs = int(num_envs)
         self.scenarios = scenarios
         self._scenario_cursor = 0
+        #: per env, the Scenario being played and (when replaying ``scenarios``) its list index (-1 otherwise)
+        self.current_scenarios: list[Scenario | None] = [None] * int(num_envs)
+        self.scenario_index = np.full(int(num_envs), -1, dtype=np.int64)
         self.world = World(self.config, self.num_envs)
         self._make_specs()
         self._set_seed(seed)
@@ -134,11 +137,19 @@ class CrowdNavEnv(EnvBase):
         self._scenario_cursor = 0
 
     def _next_scenario(self, i: int) -> Scenario:
+        """The next scenario for env ``i``: the replay list in order (a global cursor), else env ``i``'s sampler.
+
+        Replaying N scenarios, the first N resets play each exactly once whatever the policy, so
+        evaluations of different policies see the same episodes (``scenario_index`` tells which).
+        """
         if self.scenarios is not None:
+            self.scenario_index[i] = self._scenario_cursor
             sc = self.scenarios[self._scenario_cursor % len(self.scenarios)]
             self._scenario_cursor += 1
-            return sc
-        return sample_scenario(self._rngs[i], self.config)
+        else:
+            sc = sample_scenario(self._rngs[i], self.config)
+        self.current_scenarios[i] = sc
+        return sc
 
     # ------------------------------------------------------------ conversion
     def _as_tensordict(self, obs: dict[str, np.ndarray], extra: dict | None = None) -> TensorDict:

@@ -219,6 +219,7 @@ def test_scenario_replay_is_exact_and_cycles():
     scenarios = [gen._next_scenario(0), gen._next_scenario(1)]
     replay = CrowdNavEnv(num_envs=2, scenarios=scenarios)
     again = replay.reset()
+    assert replay.scenario_index.tolist() == [0, 1]
     for key in (keys.OBS_ROBOT, keys.OBS_HUMANS, keys.OBS_LIDAR, keys.AGENTS_POSITION):
         assert torch.equal(first[key], again[key]), key
     # cycling: the next reset of env 0 replays scenarios[0] again
@@ -226,6 +227,7 @@ def test_scenario_replay_is_exact_and_cycles():
     request["_reset"] = torch.tensor([[True], [False]])
     after = replay.reset(request)
     assert torch.equal(after[keys.OBS_ROBOT][0], first[keys.OBS_ROBOT][0])
+    assert replay.scenario_index.tolist() == [2, 1] and replay.current_scenarios[0] is scenarios[0]
     for env in (source, gen, replay):
         env.close()
 
