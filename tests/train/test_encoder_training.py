@@ -1,0 +1,262 @@
+"""prism-train-encoder on small synthetic frames: loop, checkpoint, metrics, Hydra rows, report."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from prism_rl.data import InteractionDataConfig, InteractionFrames, save_dataset, split_by_episode
+from prism_rl.train.encoder import (
+    CHECKPOINT_NAME,
+    CONFIG_DIR,
+    OBJECTIVE_ROWS,
+    EncoderTrainConfig,
+    ObjectiveConfig,
+    aggregate,
+    collect_runs,
+    config_from_dict,
+    load_checkpoint,
+    load_encoder,
+    make_scheduler,
+    ScheduleConfig,
+    train,
+    write_report,
+)
+
+TINY_ENCODER = dict(d_model=16, heads=2, layers=1, D=8, dropout=0.0, ffn_dim=16, head_hidden=16,
+                    decoder_hidden=16, regressor_hidden=8)
+T = 6
+
+
+def synthetic_frames(frames: int, agents: int = 5, seed: int = 0, first_episode: int = 0) -> TensorDict:
+    """Walkers along +x whose speed grows with mu (0.2 + 0.6 mu): z can learn mu from motion."""
+    g = torch.Generator().manual_seed(seed)
+    mu = torch.rand(frames, agents, generator=g)
+    mu[:, 0] = float("nan")  # robot slot
+    speed = 0.2 + 0.6 * mu.nan_to_num(0.5)
+    vel = torch.stack([speed, torch.zeros_like(speed)], -1)
+    start = torch.randn(frames, agents, 2, generator=g)
+    time = torch.arange(T) * 0.1
+    pos = start[:, :, None] + vel[:, :, None] * time[None, None, :, None]
+    history = torch.cat([pos, vel[:, :, None].expand(frames, agents, T, 2)], -1)
+    mask = torch.ones(frames, agents, T, dtype=torch.bool)
+    mask[::3, -1] = False  # some padding slots
+    target = mask.all(-1).clone()
+    target[:, 0] = False
+    return TensorDict(
+        {"history": history, "history_mask": mask, "stiffness": torch.where(mask.all(-1), mu, float("nan")),
+         "target": target, "episode": first_episode + torch.arange(frames) // 4,
+         "step": torch.zeros(frames, dtype=torch.long)},
+        batch_size=[frames],
+    )
+
+
+def synthetic_splits(n_train: int = 48, n_eval: int = 24) -> dict[str, InteractionFrames]:
+    return {
+        "train": InteractionFrames(synthetic_frames(n_train, seed=1)),
+        "val": InteractionFrames(synthetic_frames(n_eval, seed=2, first_episode=1000)),
+        "test": InteractionFrames(synthetic_frames(n_eval, seed=3, first_episode=2000)),
+    }
+
+
+def tiny_config(tmp_path: Path, row: str = "full", **kw) -> EncoderTrainConfig:
+    cfg = config_from_dict({
+        "seed": 0, "epochs": 2, "batch_frames": 8, "progress": False, "out_dir": str(tmp_path / "run"),
+        "data": {"history": T, "path": str(tmp_path / "data")},
+        "encoder": TINY_ENCODER,
+        "objective": _row(row),
+        "schedule": {"warmup_steps": 2},
+        "eval": {"rank_subset": 50, "batch_frames": 16},
+        "log": {"every_steps": 1, "projector_samples": 20},
+        **kw,
+    })
+    return cfg
+
+
+def _row(name: str) -> dict:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "objective" / f"{name}.yaml"))
+
+
+def test_train_writes_checkpoint_metrics_and_tensorboard(tmp_path: Path) -> None:
+    cfg = tiny_config(tmp_path)
+    data = synthetic_splits()
+    summary = train(cfg, data=data)
+    run = tmp_path / "run"
+    for name in (CHECKPOINT_NAME, "metrics.json", "test_embeddings.pt"):
+        assert (run / name).is_file(), name
+    assert list((run / "tb").glob("**/events.out.tfevents.*"))
+    assert not list(run.glob(".*.tmp"))  # atomic writes leave no temporary file behind
+
+    on_disk = json.loads((run / "metrics.json").read_text())
+    assert on_disk["row"] == "full" and on_disk["seed"] == 0
+    test = on_disk["test"]
+    for key in ("stiffness_mae", "probe_mae", "manifold_rank", "recon_ade", "loss/objective", "loss/rnc"):
+        assert math.isfinite(test[key]), key
+    assert 0.0 <= test["stiffness_mae"] <= 1.0 and 0.0 <= test["probe_mae"] <= 1.0
+    assert -1.0 <= test["manifold_rank"] <= 1.0
+    assert summary["test"] == pytest.approx(test)
+
+    # best checkpoint = lowest validation objective
+    hist = on_disk["val_history"]
+    assert len(hist) == 2
+    best = min(hist, key=lambda h: h["loss/objective"])
+    assert on_disk["best_epoch"] == best["epoch"]
+
+    ckpt = torch.load(run / CHECKPOINT_NAME, weights_only=True)
+    assert ckpt["epoch"] == best["epoch"]
+    assert ckpt["encoder_config"]["T"] == T and ckpt["encoder_config"]["D"] == 8
+    assert ckpt["train_config"]["objective"]["name"] == "full"
+
+    # the loaded encoder is frozen and reproduces the saved test embeddings
+    enc = load_encoder(run / CHECKPOINT_NAME)
+    assert not enc.training and all(not p.requires_grad for p in enc.parameters())
+    emb = torch.load(run / "test_embeddings.pt", weights_only=True)
+    frames = data["test"].frames
+    with torch.no_grad():
+        z = enc(frames["history"], frames["history_mask"])[frames["target"]]
+    torch.testing.assert_close(z[emb["index"]], emb["z"], rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(frames["stiffness"][frames["target"]][emb["index"]], emb["mu"])
+
+
+def test_rows_without_heads_still_report_probe_metrics(tmp_path: Path) -> None:
+    summary = train(tiny_config(tmp_path, row="rnc_only", epochs=1), data=synthetic_splits())
+    test = summary["test"]
+    assert "loss/recon" in test and "loss/reg" in test  # probe heads were fitted
+    assert math.isfinite(test["stiffness_mae"]) and math.isfinite(test["recon_ade"])
+    assert test["loss/objective"] == pytest.approx(test["loss/rnc"])  # probes are not in the objective
+
+
+def test_full_row_learns_mu_from_motion(tmp_path: Path) -> None:
+    cfg = tiny_config(tmp_path, epochs=6, optim={"lr": 3e-3})
+    summary = train(cfg, data=synthetic_splits(n_train=96))
+    test = summary["test"]
+    # walkers' speed encodes mu: the embedding must order by it and beat the constant predictor
+    assert test["manifold_rank"] > 0.5
+    assert test["probe_mae"] < 0.1  # E|U - 0.5| = 0.25 for a constant guess
+
+
+@pytest.mark.parametrize("row", OBJECTIVE_ROWS)
+def test_each_table1_row_composes(row: str) -> None:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        conf = compose(config_name="train_encoder", overrides=[f"objective={row}"])
+    values = OmegaConf.to_container(conf, resolve=True)
+    cfg = config_from_dict(values)
+    assert cfg.objective.name == row
+    enabled = {t for t in ("recon", "rnc", "reg") if cfg.objective.enabled(t)}
+    expected = {"full": {"recon", "rnc", "reg"}}.get(row, set(row.replace("_only", "").split("_")))
+    assert enabled == expected
+    loss_cfg = cfg.objective.loss_config()
+    assert (loss_cfg.recon_weight, loss_cfg.rnc_weight, loss_cfg.reg_weight, loss_cfg.temperature) == (1.0, 1.0, 0.1, 2.0)
+
+
+def test_config_errors_name_the_field(tmp_path: Path) -> None:
+    with pytest.raises(TypeError, match="unknown optim option\\(s\\) \\['lr_max'\\]"):
+        config_from_dict({"optim": {"lr_max": 1.0}})
+    with pytest.raises(ValueError, match="schedule.name='step'; allowed: cosine, linear, constant"):
+        config_from_dict({"schedule": {"name": "step"}})
+    with pytest.raises(ValueError, match="encoder.T=10 must equal data.history=30"):
+        config_from_dict({"encoder": {"T": 10}})
+    with pytest.raises(TypeError, match="unknown data option"):
+        config_from_dict({"data": {"samples": 3}})
+
+
+def test_scheduler_warmup_then_cosine_to_floor() -> None:
+    p = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.SGD([p], lr=1.0)
+    sched = make_scheduler(opt, ScheduleConfig(name="cosine", warmup_steps=4, min_lr_ratio=0.1), total_steps=20)
+    lrs = []
+    for _ in range(20):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[:4] == pytest.approx([0.25, 0.5, 0.75, 1.0])
+    assert lrs[-1] == pytest.approx(0.1)
+    assert all(a >= b for a, b in zip(lrs[3:], lrs[4:]))
+
+
+def test_hydra_entry_point_trains_from_disk(tmp_path: Path) -> None:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from prism_rl.data.interactions import config_from_dict as data_config
+
+    overrides = [
+        f"data.path={tmp_path / 'data'}", f"data.history={T}", "epochs=1", "batch_frames=8", "progress=false",
+        "eval.rank_subset=40", "eval.batch_frames=16", "log.projector_samples=0", "objective=recon_rnc",
+        *[f"encoder.{k}={v}" for k, v in TINY_ENCODER.items()], f"hydra.run.dir={tmp_path / 'run'}",
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        conf = compose(config_name="train_encoder", overrides=[o for o in overrides if not o.startswith("hydra.")])
+    data_values = OmegaConf.to_container(conf.data, resolve=True)
+    data_values.pop("build_if_missing")
+    data_values.pop("overwrite")
+    frames = torch.cat([synthetic_frames(40, seed=5), synthetic_frames(40, seed=6, first_episode=100)])
+    save_dataset(split_by_episode(frames, (0.6, 0.2, 0.2), seed=0), data_config(data_values), tmp_path / "data")
+
+    result = subprocess.run([sys.executable, "-m", "prism_rl.train.encoder", *overrides],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["row"] == "recon_rnc"
+    load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
+
+    # a dataset generated with another config is refused, naming the field
+    bad = [o if not o.startswith("data.history") else "data.stride=5" for o in overrides]
+    bad = [o for o in bad if not o.startswith("encoder.")] + [f"encoder.{k}={v}" for k, v in TINY_ENCODER.items()]
+    result = subprocess.run([sys.executable, "-m", "prism_rl.train.encoder", *bad, f"data.history={T}"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "stride: stored 10, requested 5" in result.stderr
+
+
+def _fake_run(root: Path, row: str, seed: int, mae: float, rho: float, ade: float) -> None:
+    d = root / f"{row}_seed{seed}"
+    d.mkdir(parents=True)
+    summary = {"row": row, "label": ObjectiveConfig(name=row).label if row == "full" else row, "seed": seed,
+               "test": {"stiffness_mae": mae, "probe_mae": mae + 0.01, "manifold_rank": rho, "recon_ade": ade},
+               "seconds": {"train": 60.0, "total": 120.0}}
+    (d / "metrics.json").write_text(json.dumps(summary))
+    g = torch.Generator().manual_seed(seed)
+    mu = torch.rand(60, generator=g)
+    torch.save({"z": torch.cat([mu[:, None], torch.randn(60, 3, generator=g)], 1), "mu": mu,
+                "index": torch.arange(60)}, d / "test_embeddings.pt")
+
+
+def test_report_tables_mean_std_and_figure(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    _fake_run(sweep, "full", 0, 0.20, 0.30, 0.020)
+    _fake_run(sweep, "full", 1, 0.22, 0.50, 0.030)
+    _fake_run(sweep, "rnc_only", 0, 0.25, 0.40, 0.800)
+    table = aggregate(collect_runs([sweep]))
+    assert [e["row"] for e in table] == ["rnc_only", "full"]  # paper order
+    full = table[1]
+    assert full["seeds"] == [0, 1]
+    assert full["stiffness_mae"] == pytest.approx((0.21, math.sqrt(2) * 0.01))
+    assert full["manifold_rank"] == pytest.approx((0.40, math.sqrt(0.02)))
+    assert table[0]["recon_ade"] == (0.8, 0.0)
+
+    pytest.importorskip("sklearn")
+    pytest.importorskip("matplotlib")
+    written = write_report([sweep], tmp_path / "docs", tensorboard_dir=tmp_path / "tb", perplexity=10)
+    md = (tmp_path / "docs" / "table1.md").read_text()
+    assert "| Full Model (PRISM) | 2 | 0.210 ± 0.014 |" in md
+    assert "0.203 / 0.183 / 0.027" in md  # the paper's row beside ours
+    csv = (tmp_path / "docs" / "table1.csv").read_text().splitlines()
+    assert csv[0].startswith("row,label,seeds,stiffness_mae_mean,stiffness_mae_std")
+    assert "\\pm" in (tmp_path / "docs" / "table1.tex").read_text()
+    png = written["tsne.png"].read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
