@@ -136,9 +136,15 @@ def point_box_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return outside + inside
 
 
-def box_gap(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Clearance between one box ``[4]`` and each of ``boxes`` ``[B, 4]`` (<= 0 when they overlap)."""
-    boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
-    d = np.abs(boxes[:, :2] - box[:2]) - (boxes[:, 2:] + box[2:])
-    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-    return outside + np.minimum(d.max(axis=-1), 0.0)
+def box_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Clearance between boxes ``a`` ``[P, 4]`` (or ``[4]``) and ``b`` ``[B, 4]``, ``[P, B]`` (or ``[B]``).
+
+    Negative where they overlap (the overlap depth along the shallower axis).
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float).reshape(-1, 4)
+    single = a.ndim == 1
+    a = a.reshape(-1, 4)
+    d = np.abs(a[:, None, :2] - b[None, :, :2]) - (a[:, None, 2:] + b[None, :, 2:])
+    gap = np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
+    return gap[0] if single else gap

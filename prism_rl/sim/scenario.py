@@ -23,6 +23,9 @@ from prism_rl.sim.config import SimConfig
 from prism_rl.sim.geometry import box_gap, point_box_distance
 
 
+_CHUNK = 16  # candidates drawn and checked at once
+
+
 class PlacementError(RuntimeError):
     """The requested scene cannot be placed (too many or too large boxes, no free space)."""
 
@@ -113,24 +116,21 @@ def place_boxes(rng: np.random.Generator, cfg: SimConfig, count: int) -> np.ndar
             halves = sides / 2
             centres = rng.uniform(-1.0, 1.0, size=(cfg.box_tries, 2)) * (half - halves)
             candidates = np.concatenate([centres, halves], axis=1)
-            for cand in candidates:
-                if len(boxes) == 0 or box_gap(cand, boxes).min() >= gap:
-                    boxes = np.concatenate([boxes, cand[None]], axis=0)
-                    break
+            ok = np.ones(len(candidates), bool) if len(boxes) == 0 else box_gap(candidates, boxes).min(axis=1) >= gap
+            if ok.any():
+                boxes = np.concatenate([boxes, candidates[np.argmax(ok)][None]], axis=0)
+                break
+            if relaxations:
+                gap = relaxations.pop(0)
+            elif shrinks > 0:
+                shrinks -= 1
+                scale *= cfg.box_shrink
             else:
-                if relaxations:
-                    gap = relaxations.pop(0)
-                elif shrinks > 0:
-                    shrinks -= 1
-                    scale *= cfg.box_shrink
-                else:
-                    raise PlacementError(
-                        f"num_boxes: could not place box {index + 1} of {count} in a {cfg.arena_size} m arena "
-                        f"after relaxing box_gap to 0 and shrinking sides to {scale:.2f}x; "
-                        f"lower num_boxes (settings use at most 17) or box_side_mean"
-                    )
-                continue
-            break
+                raise PlacementError(
+                    f"num_boxes: could not place box {index + 1} of {count} in a {cfg.arena_size} m arena "
+                    f"after relaxing box_gap to 0 and shrinking sides to {scale:.2f}x; "
+                    f"lower num_boxes (settings use at most 17) or box_side_mean"
+                )
     return boxes
 
 
@@ -169,27 +169,32 @@ def _place_humans(rng, cfg: SimConfig, boxes, count, robot_start, robot_goal):
     clear = cfg.human_radius + cfg.human_box_clearance
     keep_off = cfg.human_radius + cfg.robot_radius + cfg.human_spawn_clearance
     apart = 2 * cfg.human_radius + cfg.human_spawn_clearance
+    noise, chunk = cfg.circle_noise, _CHUNK
     starts, goals = [], []
     for _ in range(count):
-        tries = cfg.human_tries
-        angle = rng.uniform(-np.pi, np.pi, size=tries)
-        ring = np.stack([np.cos(angle), np.sin(angle)], axis=1) * cfg.circle_radius
-        noise = cfg.circle_noise
-        s = ring + rng.uniform(-noise, noise, size=(tries, 2))
-        g = -ring + rng.uniform(-noise, noise, size=(tries, 2))
-        # fall back to uniform free positions if the circle is blocked
-        s = np.concatenate([s, rng.uniform(-half, half, size=(tries, 2))])
-        g = np.concatenate([g, rng.uniform(-half, half, size=(tries, 2))])
-        ok = _free(s, boxes, clear, half) & _free(g, boxes, clear, half)
-        ok &= np.linalg.norm(s - robot_start, axis=1) >= keep_off
-        ok &= np.linalg.norm(s - robot_goal, axis=1) >= keep_off
-        if starts:
-            ok &= np.linalg.norm(s[:, None] - np.asarray(starts)[None], axis=-1).min(axis=1) >= apart
-        idx = np.flatnonzero(ok)
-        if len(idx) == 0:
+        placed = False
+        # circle-crossing candidates first, then uniform free positions; checked a chunk at a time
+        for attempt in range(0, 2 * cfg.human_tries, chunk):
+            if attempt < cfg.human_tries:
+                angle = rng.uniform(-np.pi, np.pi, size=chunk)
+                ring = np.stack([np.cos(angle), np.sin(angle)], axis=1) * cfg.circle_radius
+                s = ring + rng.uniform(-noise, noise, size=(chunk, 2))
+                g = -ring + rng.uniform(-noise, noise, size=(chunk, 2))
+            else:
+                s, g = rng.uniform(-half, half, size=(2, chunk, 2))
+            ok = np.linalg.norm(s - robot_start, axis=1) >= keep_off
+            ok &= np.linalg.norm(s - robot_goal, axis=1) >= keep_off
+            if starts:
+                ok &= np.linalg.norm(s[:, None] - np.asarray(starts)[None], axis=-1).min(axis=1) >= apart
+            ok &= _free(s, boxes, clear, half) & _free(g, boxes, clear, half)
+            idx = np.flatnonzero(ok)
+            if len(idx):
+                starts.append(s[idx[0]])
+                goals.append(g[idx[0]])
+                placed = True
+                break
+        if not placed:
             return None
-        starts.append(s[idx[0]])
-        goals.append(g[idx[0]])
     return np.asarray(starts).reshape(-1, 2), np.asarray(goals).reshape(-1, 2)
 
 
