@@ -1,0 +1,16 @@
+"""The ``Examples:`` blocks in docstrings run."""
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = ["prism_rl.sim", "prism_rl.envs.crowd_nav"]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples_run(name):
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0
