@@ -62,8 +62,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Sequence
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Bounded, Categorical as CategoricalSpec, TensorSpec
 from torchrl.modules import (
@@ -362,7 +361,16 @@ class HeightEmbedding(nn.Module):
         valid = human_mask.bool()
         if c.variant != "height":
             valid = valid & (extra[0] >= 0)
+        # drop trailing rows that are padding in every env of the batch: exact (they are masked
+        # everywhere) and saves most of the attention cost when few humans are visible
         k = humans.shape[-2]
+        used = valid.reshape(-1, k).any(0)
+        k_eff = int(used.nonzero().max()) + 1 if bool(used.any()) else 1
+        if k_eff < k:
+            k = k_eff
+            humans, valid = humans[..., :k, :], valid[..., :k]
+            if c.variant != "height":
+                extra = (extra[0][..., :k], *extra[1:])
 
         r = self.robot_embed(self.robot_node(robot, robot_velocity))  # [*B, Er]
 
@@ -390,29 +398,6 @@ class HeightEmbedding(nn.Module):
         return torch.cat([self.robot_out(r), self.crowd_out(crowd), lid], -1)
 
 
-class ResetRecurrentState(TensorDictModuleBase):
-    """Zero the stored GRU state where ``is_init`` is set, before the GRU reads it.
-
-    The GRU's sequential mode already ignores the state at ``is_init``; its recurrent (sequence) mode
-    starts each trajectory segment from the *stored* state, which is zero only if the env's primer
-    reset it. Zeroing here makes both modes agree whatever wrote the data.
-    ``recurrent_state`` ``[*B, L, H]``, ``is_init`` ``[*B, 1]``; a missing state is left missing.
-    """
-
-    def __init__(self, state_key=RECURRENT_STATE_KEY, is_init_key=IS_INIT_KEY):
-        super().__init__()
-        self.in_keys = [state_key, is_init_key]
-        self.out_keys = [state_key]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state_key, init_key = self.in_keys
-        state = tensordict.get(state_key, None)
-        if state is not None:
-            init = tensordict.get(init_key).reshape(*state.shape[: tensordict.batch_dims], 1, 1)
-            tensordict.set(state_key, torch.where(init, torch.zeros((), dtype=state.dtype), state))
-        return tensordict
-
-
 def _orthogonal_mlp(mlp: nn.Module, hidden_gain: float, out_gain: float) -> nn.Module:
     linears = [m for m in mlp.modules() if isinstance(m, nn.Linear)]
     for i, layer in enumerate(linears):
@@ -426,10 +411,13 @@ class HeightActorCritic(nn.Module):
 
     Attributes:
         operator: :class:`torchrl.modules.ActorValueOperator` (the only registered child; its
-            ``state_dict`` is the checkpoint of the network).
+            ``state_dict`` is the checkpoint of the network). Trunk, policy head and value head in one
+            pass: the collection policy (writes ``action``, ``action_log_prob`` and ``state_value``).
         actor: ProbabilisticActor sequence (trunk + policy head) writing ``action`` and
-            ``action_log_prob``; give it to the Collector and ``ClipPPOLoss``.
+            ``action_log_prob``; for ``ClipPPOLoss`` and evaluation.
         critic: value sequence (trunk + value head) writing ``state_value`` ``[*B, 1]``.
+        value_head: the value head alone (reads ``("height", "features")``): the loss's critic
+            when the actor has just written the features, so the trunk runs once per minibatch.
         gru: the :class:`torchrl.modules.GRUModule` (``make_primer()`` registers its state on the env).
 
     Args:
@@ -452,7 +440,7 @@ class HeightActorCritic(nn.Module):
             in_keys=[EMBEDDING_KEY, RECURRENT_STATE_KEY, IS_INIT_KEY],
             out_keys=[FEATURES_KEY, ("next", RECURRENT_STATE_KEY)],
         )
-        common = TensorDictSequential(embed_module, ResetRecurrentState(), gru)
+        common = TensorDictSequential(embed_module, gru)
 
         if c.action_head == "discrete":
             spec = action_spec if action_spec is not None else CategoricalSpec(c.num_actions)
@@ -496,6 +484,7 @@ class HeightActorCritic(nn.Module):
         # plain attributes (not registered twice in the state dict)
         self.__dict__["actor"] = self.operator.get_policy_operator()
         self.__dict__["critic"] = self.operator.get_value_operator()
+        self.__dict__["value_head"] = value
         self.__dict__["gru"] = gru
         self.__dict__["embedding"] = embedding
 

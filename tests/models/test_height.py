@@ -230,6 +230,8 @@ def test_recurrent_mode_matches_step_by_step():
     step_logits, stored = [], []
     for i in range(t):
         step = seq[:, i].clone()
+        # as the env's TensorDictPrimer does, the stored state is zero where an episode starts
+        hidden = torch.where(step["is_init"].unsqueeze(-1), 0.0, hidden)
         step[RECURRENT_STATE_KEY] = hidden
         stored.append(hidden)
         out = net.operator(step)
@@ -265,3 +267,14 @@ def test_yaml_mirrors_dataclass():
         extra = yaml.safe_load((conf / f"{variant}.yaml").read_text())
         assert extra["defaults"] == ["height", "_self_"]
         assert {k: v for k, v in extra.items() if k != "defaults"} == {"variant": variant}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_outputs_do_not_depend_on_batch_neighbours(variant):
+    """Env 0 alone (3 visible humans) equals env 0 batched with an env that sees all 14."""
+    net = build(variant)
+    td = make_td()
+    full, full_v = logits_and_value(net, td)
+    alone, alone_v = logits_and_value(net, td[:1])
+    torch.testing.assert_close(alone, full[:1], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(alone_v, full_v[:1], rtol=1e-5, atol=1e-6)

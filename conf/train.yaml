@@ -1,0 +1,45 @@
+# prism-train: PPO for the HEIGHT / PRISM / oracle navigation policy (prism_rl.train.policy.TrainConfig).
+#   prism-train policy=height                      # geometry-only baseline
+#   prism-train policy=prism encoder.checkpoint=PATH
+#   prism-train policy=oracle ppo=height_paper total_frames=200000000   # HEIGHT's budget: 2e8 frames
+#   prism-train run_name=NAME resume=true          # continue a killed run from its last checkpoint
+defaults:
+  - env: train          # conf/env/*.yaml: setting + SimConfig overrides
+  - policy: height      # height | prism | oracle (conf/policy/)
+  - ppo: default        # default (CPU-tuned) | height_paper (conf/ppo/)
+  - _self_
+
+seed: 0                 # torch / numpy / python RNGs and the training scenario stream
+device: cpu             # cpu | cuda | cuda:<i> (network and env output tensors)
+total_frames: 2000000   # env steps summed over all envs
+run_name: ${policy.variant}_${env.setting}_seed${seed}
+resume: false           # true: continue outputs/policy/<run_name>/checkpoints/last.pt
+checkpoint_every: 20    # updates between atomic checkpoints (one more at the end)
+log_every: 1            # updates between TensorBoard scalars
+episode_window: 200     # recent episodes behind the success / collision / timeout rates
+progress: true          # tqdm bar: frames, frames/s, recent success rate
+logger: tensorboard     # tensorboard | none
+torch_threads: 1        # torch.set_num_threads (0: torch default); 1 wins on a small shared CPU, where
+                        # two OpenMP threads spin-wait on each other while the simulator holds a core
+
+eval:
+  every: 25             # updates between evaluations on held-out seeds (0: never)
+  episodes: 32          # one episode per eval env, deterministic actions
+  seed: 1000003         # held-out scenario seed (must differ from `seed`)
+  max_steps: 600        # safety cap; the env's 50 s time limit (500 steps) ends episodes first
+
+encoder:                # policy=prism only: the frozen phase-1 encoder
+  checkpoint: null      # path of the encoder checkpoint
+  untrained: false      # true: random encoder (smoke tests only)
+  config: {}            # PrismEncoderConfig fields for the untrained encoder
+
+prism: {}               # keyword arguments of prism_rl.transforms.prism_transforms
+
+hydra:
+  run:
+    dir: outputs/policy/${run_name}
+  sweep:
+    dir: outputs/policy_multirun
+    subdir: ${run_name}
+  job:
+    chdir: false

@@ -1,0 +1,517 @@
+"""``prism-train`` (prism_rl.train.policy): PPO updates, frozen encoder, oracle-only stiffness,
+determinism, checkpoints (atomic, refused when tampered or mismatched), resume after SIGKILL,
+TensorBoard scalars, config validation and the Hydra configs.
+
+The trainer runs on ``FakeCrowdEnv``, a tiny torch-only stand-in for ``CrowdNavEnv`` with the same
+key contract, so these tests take seconds. The robot is a unicycle driven by HEIGHT's 9 (dv, dw) increments toward a goal ~1.5 m away; humans
+walk straight. Episodes end on success (goal within 0.3 m), a "human collision" (a human within
+0.35 m) or a timeout after ``max_steps``; so a short rollout holds several finished episodes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from prism_rl import keys
+
+K = 14
+A = K + 1
+R = 180
+DV = (0.05, 0.0, -0.05)
+DW = (0.1, 0.0, -0.1)
+
+
+class FakeCrowdEnv(EnvBase):
+    batch_locked = True
+
+    def __init__(self, num_envs: int = 4, seed: int = 0, device="cpu", max_steps: int = 12, humans: int = 5,
+                 lidar_rays: int = R):
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.n, self.max_steps, self.h, self.r = num_envs, max_steps, humans, lidar_rays
+        n, dev, f32 = num_envs, self.device, torch.float32
+        obs = Composite(
+            robot=Unbounded(shape=(n, 5), dtype=f32, device=dev),
+            robot_velocity=Unbounded(shape=(n, 2), dtype=f32, device=dev),
+            humans=Unbounded(shape=(n, K, 4), dtype=f32, device=dev),
+            human_mask=Binary(n=K, shape=(n, K), dtype=torch.bool, device=dev),
+            human_slot=Bounded(low=-1, high=K, shape=(n, K), dtype=torch.int64, device=dev),
+            lidar=Unbounded(shape=(n, lidar_rays), dtype=f32, device=dev),
+            shape=(n,), device=dev)
+        agents = Composite(
+            position=Unbounded(shape=(n, A, 2), dtype=f32, device=dev),
+            velocity=Unbounded(shape=(n, A, 2), dtype=f32, device=dev),
+            valid=Binary(n=A, shape=(n, A), dtype=torch.bool, device=dev),
+            id=Unbounded(shape=(n, A), dtype=torch.int64, device=dev),
+            stiffness=Unbounded(shape=(n, A), dtype=f32, device=dev),
+            shape=(n,), device=dev)
+        episode = Composite(
+            {name: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=dev) for name in keys.EPISODE_OUTCOMES}
+            | {name: Unbounded(shape=(n, 1), dtype=f32, device=dev) for name in keys.EPISODE_METRICS},
+            shape=(n,), device=dev)
+        self.observation_spec = Composite({keys.OBSERVATION: obs, keys.AGENTS: agents, keys.EPISODE: episode},
+                                          shape=(n,), device=dev)
+        self.action_spec = Categorical(n=9, shape=(n,), dtype=torch.int64, device=dev)
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=f32, device=dev)
+        self.done_spec = Composite({name: Categorical(n=2, shape=(n, 1), dtype=torch.bool, device=dev)
+                                    for name in (keys.DONE, keys.TERMINATED, keys.TRUNCATED)}, shape=(n,), device=dev)
+        self._next_id = 0
+        self._set_seed(seed)
+        self._alloc()
+
+    def _alloc(self):
+        n = self.n
+        self.pos = torch.zeros(n, 2)
+        self.goal = torch.zeros(n, 2)
+        self.theta = torch.zeros(n)
+        self.vel = torch.zeros(n, 2)
+        self.t = torch.zeros(n, dtype=torch.long)
+        self.hpos = torch.zeros(n, K, 2)
+        self.hvel = torch.zeros(n, K, 2)
+        self.mu = torch.zeros(n, A)
+        self.ids = torch.full((n, A), -1, dtype=torch.long)
+        self.path = torch.zeros(n)
+        self.min_d = torch.zeros(n)
+        self.outcome = torch.zeros(n, 4, dtype=torch.bool)
+
+    def _set_seed(self, seed):
+        self.gen = torch.Generator().manual_seed(int(seed if seed is not None else 0))
+
+    def _rand(self, *shape):
+        return torch.rand(*shape, generator=self.gen)
+
+    def _reset_envs(self, idx):
+        m = len(idx)
+        self.pos[idx] = self._rand(m, 2) * 2 - 1
+        ang = self._rand(m) * 6.283
+        self.goal[idx] = self.pos[idx] + 1.5 * torch.stack([ang.cos(), ang.sin()], -1)
+        self.theta[idx] = self._rand(m) * 6.283 - 3.14
+        self.vel[idx] = 0.0
+        self.t[idx] = 0
+        self.hpos[idx] = self._rand(m, K, 2) * 8 - 4
+        self.hvel[idx] = (self._rand(m, K, 2) - 0.5) * 0.6
+        self.mu[idx] = self._rand(m, A)
+        self.mu[idx, 0] = float("nan")
+        self.ids[idx] = -1
+        self.ids[idx, : self.h + 1] = torch.arange(self.h + 1) + self._next_id
+        self._next_id += self.h + 1
+        self.path[idx] = 0.0
+        self.min_d[idx] = 10.0
+        self.outcome[idx] = False
+
+    def _observe(self, extra):
+        n, h = self.n, self.h
+        cos, sin = self.theta.cos(), self.theta.sin()
+        rel = self.hpos - self.pos[:, None]
+        rx = cos[:, None] * rel[..., 0] + sin[:, None] * rel[..., 1]
+        ry = -sin[:, None] * rel[..., 0] + cos[:, None] * rel[..., 1]
+        humans = torch.stack([rx, ry, self.hvel[..., 0], self.hvel[..., 1]], -1)
+        dist = rel.norm(dim=-1)
+        present = torch.zeros(n, K, dtype=torch.bool)
+        present[:, :h] = True
+        visible = present & (dist < 4.0)
+        order = torch.where(visible, dist, torch.inf).argsort(-1)
+        humans = humans.gather(1, order[..., None].expand(n, K, 4))
+        mask = visible.gather(1, order)
+        slot = torch.where(mask, order + 1, -1)
+        humans = torch.where(mask[..., None], humans, 0.0)
+        valid = torch.zeros(n, A, dtype=torch.bool)
+        valid[:, : h + 1] = True
+        position = torch.cat([self.pos[:, None], self.hpos], 1)
+        velocity = torch.cat([self.vel[:, :1].expand(n, 2)[:, None] * 0, self.hvel], 1)
+        stiff = torch.where(valid, self.mu, torch.nan)
+        stiff[:, 0] = torch.nan
+        ep = {name: self.outcome[:, i: i + 1].clone() for i, name in enumerate(keys.EPISODE_OUTCOMES)}
+        ep["nav_time"] = (self.t.float() * 0.1)[:, None]
+        ep["path_length"] = self.path[:, None].clone()
+        ep["min_human_distance"] = self.min_d[:, None].clone()
+        ep["intrusion_ratio"] = torch.zeros(n, 1)
+        src = {
+            keys.OBSERVATION: {
+                "robot": torch.cat([self.pos, self.goal, self.theta[:, None]], -1),
+                "robot_velocity": self.vel.clone(),
+                "humans": humans, "human_mask": mask, "human_slot": slot,
+                "lidar": torch.full((n, self.r), 5.0) - dist.min(-1).values.clamp(max=4.0)[:, None] * 0.1},
+            keys.AGENTS: {"position": position, "velocity": velocity, "valid": valid, "id": self.ids.clone(),
+                          "stiffness": stiff},
+            keys.EPISODE: ep,
+            **extra,
+        }
+        return TensorDict(src, batch_size=[n], device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs):
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        idx = torch.arange(self.n) if reset is None else reset.reshape(self.n).nonzero().squeeze(-1)
+        self._reset_envs(idx)
+        f = torch.zeros(self.n, 1, dtype=torch.bool)
+        return self._observe({keys.DONE: f, keys.TERMINATED: f.clone(), keys.TRUNCATED: f.clone()})
+
+    def _step(self, tensordict):
+        a = tensordict[keys.ACTION].cpu()
+        dv = torch.tensor(DV)[a // 3]
+        dw = torch.tensor(DW)[a % 3]
+        self.vel[:, 0] = (self.vel[:, 0] + dv * 4).clamp(-0.5, 0.5)
+        self.vel[:, 1] = (self.vel[:, 1] + dw * 4).clamp(-1.0, 1.0)
+        d_prev = (self.goal - self.pos).norm(dim=-1)
+        self.theta = self.theta + self.vel[:, 1] * 0.2
+        step = self.vel[:, 0:1] * 0.2 * torch.stack([self.theta.cos(), self.theta.sin()], -1)
+        self.pos = self.pos + step
+        self.path += step.norm(dim=-1)
+        self.hpos = self.hpos + self.hvel * 0.2
+        self.t += 1
+        d_cur = (self.goal - self.pos).norm(dim=-1)
+        dh = (self.hpos[:, : self.h] - self.pos[:, None]).norm(dim=-1).min(-1).values
+        self.min_d = torch.minimum(self.min_d, dh)
+        success = d_cur < 0.3
+        collision = (dh < 0.35) & ~success
+        timeout = (self.t >= self.max_steps) & ~success & ~collision
+        self.outcome[:, 0] = success
+        self.outcome[:, 1] = collision
+        self.outcome[:, 3] = timeout
+        reward = 2 * (d_prev - d_cur) + 5.0 * success.float() - 5.0 * collision.float() - 0.01
+        term = (success | collision)[:, None]
+        trunc = timeout[:, None]
+        return self._observe({keys.REWARD: reward[:, None], keys.TERMINATED: term, keys.TRUNCATED: trunc,
+                              keys.DONE: term | trunc})
+
+
+def fake_env_factory(num_envs, seed, device, env_cfg):
+    """``PolicyTrainer`` env factory: ``env_cfg`` may hold ``max_steps`` / ``humans``."""
+    extra = {k: v for k, v in dict(env_cfg).items() if k in ("max_steps", "humans")}
+    return FakeCrowdEnv(num_envs=num_envs, seed=seed, device=device, **extra)
+
+
+# ======================================================================================== tests
+import json
+import os
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from prism_rl.train.policy import (
+    CONF_DIR,
+    CheckpointError,
+    PolicyTrainer,
+    PPOConfig,
+    TrainConfig,
+    load_checkpoint,
+    load_policy,
+    save_checkpoint,
+    train,
+)
+
+TINY_ENCODER = {"d_model": 16, "heads": 2, "D": 8, "ffn_dim": 16, "head_hidden": 16,
+                "decoder_hidden": 16, "regressor_hidden": 8}
+
+
+def tiny_config(variant="height", **over):
+    """One update = 4 envs x 16 steps; 1 epoch of 2 minibatches; no eval, no logger."""
+    values = {
+        "seed": 0, "total_frames": 64, "logger": "none", "progress": False, "checkpoint_every": 1,
+        "env": {"setting": "train"}, "policy": {"variant": variant},
+        "ppo": {"num_envs": 4, "rollout_steps": 16, "epochs": 1, "minibatches": 2},
+        "eval": {"every": 0, "episodes": 2},
+        "encoder": {"untrained": True, "config": TINY_ENCODER},
+    }
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(values.get(k), dict):
+            values[k] = {**values[k], **v}
+        else:
+            values[k] = v
+    return TrainConfig.from_dict(values)
+
+
+def weights(net):
+    return {k: v.detach().clone() for k, v in net.state_dict().items()}
+
+
+@pytest.mark.parametrize("variant", ["height", "prism", "oracle"])
+def test_one_update_changes_weights(tmp_path, variant):
+    # 40-step episodes and rollouts: the PRISM history reaches its 30 frames, so z is not all zero
+    cfg = tiny_config(variant, total_frames=160, env={"max_steps": 40}, ppo={"rollout_steps": 40},
+                      prism={"every": 5, "gate_radius": 10.0})
+    trainer = PolicyTrainer(cfg, tmp_path, fake_env_factory)
+    if variant == "prism":
+        seen = []
+        original = trainer.loss.forward
+        trainer.loss.forward = lambda td: (seen.append(td[keys.PRISM_Z].abs().sum().item()), original(td))[1]
+    before = weights(trainer.net)
+    enc_before = None if trainer.encoder is None else weights(trainer.encoder)
+    metrics = trainer.train()
+    trainer.close()
+    after = weights(trainer.net)
+    assert metrics["frames"] == 160 and metrics["updates"] == 1
+    changed = [k for k in before if not torch.equal(before[k], after[k])]
+    assert len(changed) > 0.9 * len(before), f"only {len(changed)}/{len(before)} tensors moved"
+    assert all(torch.isfinite(v).all() for v in after.values())
+    for name in ("loss_objective", "loss_critic", "loss_entropy", "entropy", "kl_approx", "clip_fraction",
+                 "grad_norm", "lr", "fps"):
+        assert math.isfinite(metrics[name]), name
+    assert metrics["lr"] == pytest.approx(3e-4)
+    if variant == "prism":
+        # the frozen encoder: no gradient, weights untouched, but the projection of z trained
+        assert all(p.grad is None and not p.requires_grad for p in trainer.encoder.parameters())
+        assert all(torch.equal(enc_before[k], v) for k, v in weights(trainer.encoder).items())
+        assert max(seen) > 0
+        assert any(k.endswith("style_proj.weight") for k in changed)
+        assert trainer.net.config.style_dim == TINY_ENCODER["D"]
+
+
+def test_collected_values_match_recurrent_gae(tmp_path):
+    """The cheap value path gives GAE.for_recurrent's advantages (oracle: NaN robot stiffness too)."""
+    from torchrl.collectors import Collector
+
+    for variant in ("height", "oracle"):
+        a = PolicyTrainer(tiny_config(variant, ppo={"value_estimate": "collected"}), tmp_path / f"{variant}a",
+                          fake_env_factory)
+        b = PolicyTrainer(tiny_config(variant, ppo={"value_estimate": "recompute"}), tmp_path / f"{variant}b",
+                          fake_env_factory)
+        b.net.load_state_dict(a.net.state_dict())
+        collector = Collector(a.env, a.net.operator, frames_per_batch=64, total_frames=64,
+                              auto_register_policy_transforms=False)
+        data = next(iter(collector))
+        collector.shutdown(close_env=False)
+        assert data["next", "done"].any() and not data["next", "done"].all()
+        other = data.clone()
+        a.compute_advantage(data)
+        b.compute_advantage(other)
+        torch.testing.assert_close(data["advantage"], other["advantage"], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(data["state_value"], other["state_value"], rtol=1e-4, atol=1e-5)
+        a.close()
+        b.close()
+
+
+def test_only_oracle_reads_stiffness(tmp_path):
+    """Training on an env whose stiffness is replaced changes the weights only for the oracle."""
+
+    def flipped(num_envs, seed, device, env_cfg):
+        env = fake_env_factory(num_envs, seed, device, env_cfg)
+        original = env._observe
+
+        def observe(extra):
+            td = original(extra)
+            td[keys.AGENTS_STIFFNESS] = 1.0 - td[keys.AGENTS_STIFFNESS]
+            return td
+
+        env._observe = observe
+        return env
+
+    for variant in ("height", "prism", "oracle"):
+        runs = []
+        for i, factory in enumerate((fake_env_factory, flipped)):
+            trainer = PolicyTrainer(tiny_config(variant), tmp_path / f"{variant}{i}", factory)
+            trainer.train()
+            trainer.close()
+            runs.append(weights(trainer.net))
+        same = all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+        assert same == (variant != "oracle"), variant
+
+
+def test_deterministic_given_seed(tmp_path):
+    runs = []
+    for i, seed in enumerate((3, 3, 4)):
+        cfg = tiny_config("height", seed=seed, total_frames=128, eval={"seed": 99})
+        metrics = train(cfg, tmp_path / str(i), env_factory=fake_env_factory)
+        payload = load_checkpoint(tmp_path / str(i) / "checkpoints" / "final.pt")
+        runs.append((payload["model"], metrics["loss_total"]))
+    assert all(torch.equal(runs[0][0][k], runs[1][0][k]) for k in runs[0][0])
+    assert runs[0][1] == runs[1][1]
+    assert not all(torch.equal(runs[0][0][k], runs[2][0][k]) for k in runs[0][0])
+
+
+def test_checkpoint_contents_and_load_policy(tmp_path):
+    train(tiny_config("oracle", total_frames=128), tmp_path, env_factory=fake_env_factory)
+    payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert payload["counters"]["frames"] == 128 and payload["counters"]["updates"] == 2
+    assert set(payload) >= {"model", "optimizer", "scheduler", "rng", "config", "signature", "episode_window"}
+    assert payload["config"]["policy"]["variant"] == "oracle"
+    net, _ = load_policy(tmp_path / "checkpoints" / "final.pt")
+    assert net.config.variant == "oracle"
+    assert all(torch.equal(net.state_dict()[k], v) for k, v in payload["model"].items())
+    assert not list((tmp_path / "checkpoints").glob(".*tmp*"))  # no temp file left behind
+
+
+def test_atomic_save_keeps_old_checkpoint_on_failure(tmp_path, monkeypatch):
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, {"a": torch.ones(2)})
+
+    def broken(obj, f, *a, **k):
+        f.write(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(OSError, match="disk full"):
+        save_checkpoint(path, {"a": torch.zeros(2)})
+    monkeypatch.undo()
+    assert torch.equal(torch.load(path, weights_only=True)["a"], torch.ones(2))
+    assert [p.name for p in tmp_path.iterdir()] == ["ck.pt"]
+
+
+class _Evil:
+    def __reduce__(self):
+        return (os.system, ("echo pwned > /dev/null",))
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_tampered_checkpoint_refused(tmp_path):
+    train(tiny_config("height"), tmp_path, env_factory=fake_env_factory)
+    last = tmp_path / "checkpoints" / "last.pt"
+    payload = torch.load(last, weights_only=True)
+    # an arbitrary pickle inside the checkpoint
+    payload["counters"]["frames"] = _Evil()
+    with open(last, "wb") as f:
+        torch.save(payload, f)
+    with pytest.raises(CheckpointError, match="not a plain-tensor checkpoint"):
+        load_checkpoint(last)
+    with pytest.raises(CheckpointError, match="not a plain-tensor checkpoint"):
+        PolicyTrainer(tiny_config("height", resume=True, total_frames=128), tmp_path, fake_env_factory)
+    # a plain pickle that is not a torch checkpoint at all
+    last.write_bytes(pickle.dumps({"model": _Evil()}))
+    with pytest.raises(CheckpointError):
+        load_checkpoint(last)
+    # another file format
+    torch.save({"weights": torch.ones(1)}, last)
+    with pytest.raises(CheckpointError, match="not a prism-rl policy checkpoint"):
+        load_checkpoint(last)
+
+
+def test_checkpoint_of_other_variant_or_encoder_refused(tmp_path):
+    train(tiny_config("height"), tmp_path / "h", env_factory=fake_env_factory)
+    os.makedirs(tmp_path / "p")
+    (tmp_path / "p" / "checkpoints").mkdir()
+    (tmp_path / "p" / "checkpoints" / "last.pt").write_bytes((tmp_path / "h" / "checkpoints" / "last.pt").read_bytes())
+    with pytest.raises(CheckpointError, match="policy variant 'height', this run uses 'prism'"):
+        PolicyTrainer(tiny_config("prism", resume=True, total_frames=128), tmp_path / "p", fake_env_factory)
+    # same variant, another encoder size
+    train(tiny_config("prism"), tmp_path / "q", env_factory=fake_env_factory)
+    bigger = {**TINY_ENCODER, "D": 12}
+    with pytest.raises(CheckpointError, match="encoder style size D 8, this run uses 12"):
+        PolicyTrainer(tiny_config("prism", resume=True, total_frames=128, encoder={"config": bigger}),
+                      tmp_path / "q", fake_env_factory)
+    # same sizes, other encoder weights
+    other_seed = {**TINY_ENCODER, "dropout": 0.0}
+    with pytest.raises(CheckpointError, match="encoder"):
+        PolicyTrainer(tiny_config("prism", resume=True, total_frames=128, encoder={"config": other_seed}),
+                      tmp_path / "q", fake_env_factory)
+
+
+def test_existing_run_needs_resume(tmp_path):
+    train(tiny_config("height"), tmp_path, env_factory=fake_env_factory)
+    with pytest.raises(FileExistsError, match="pass resume=true"):
+        PolicyTrainer(tiny_config("height"), tmp_path, fake_env_factory)
+
+
+_CHILD = """
+import os, signal, sys
+sys.path.insert(0, {here!r})
+from test_policy_training import fake_env_factory, tiny_config
+from prism_rl.train.policy import PolicyTrainer
+cfg = tiny_config("height", total_frames=384, checkpoint_every=2, logger="tensorboard", run_name="kill")
+trainer = PolicyTrainer(cfg, {run_dir!r}, fake_env_factory)
+def kill(t):
+    if t.updates == 3:  # mid-update 4: after backward, before the optimiser step
+        os.kill(os.getpid(), signal.SIGKILL)
+trainer.minibatch_hooks.append(kill)
+trainer.train()
+"""
+
+
+def test_resume_after_sigkill_continues_counters(tmp_path):
+    run_dir = tmp_path / "run"
+    here = str(Path(__file__).resolve().parent)
+    proc = subprocess.run([sys.executable, "-c", _CHILD.format(here=here, run_dir=str(run_dir))],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    counters = load_checkpoint(run_dir / "checkpoints" / "last.pt")["counters"]
+    assert (counters["frames"], counters["updates"]) == (128, 2)  # written after update 2
+    cfg = tiny_config("height", total_frames=384, checkpoint_every=2, logger="tensorboard", run_name="kill",
+                      resume=True)
+    trainer = PolicyTrainer(cfg, run_dir, fake_env_factory)
+    assert (trainer.frames, trainer.updates) == (128, 2)
+    metrics = trainer.train()
+    trainer.close()
+    assert (metrics["frames"], metrics["updates"]) == (384, 6)
+    frames = [json.loads(line)["frames"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert frames == [64, 128, 192, 256, 320, 384]  # update 3 (lost with the kill) is not counted twice
+    assert load_checkpoint(run_dir / "checkpoints" / "final.pt")["counters"]["frames"] == 384
+    runs = [p for p in (run_dir / "tb").iterdir() if p.is_dir()]
+    assert [p.name for p in runs] == ["kill"]  # the same TensorBoard run
+    assert len(list((run_dir / "tb" / "kill").glob("events.out.tfevents.*"))) == 2
+
+
+def test_tensorboard_metrics(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = tiny_config("height", total_frames=128, logger="tensorboard", run_name="tb", eval={"every": 2})
+    train(cfg, tmp_path, env_factory=fake_env_factory)
+    acc = EventAccumulator(str(tmp_path / "tb" / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    expected = {
+        "train/episode/return", "train/episode/success_rate", "train/episode/collision_human_rate",
+        "train/episode/collision_obstacle_rate", "train/episode/timeout_rate", "train/episode/collision_rate",
+        "train/loss_objective", "train/loss_critic", "train/loss_entropy", "train/entropy", "train/kl_approx",
+        "train/clip_fraction", "train/grad_norm", "train/lr", "train/fps",
+        "eval/success_rate", "eval/collision_rate", "eval/timeout_rate", "eval/return",
+    }
+    assert expected <= tags, sorted(expected - tags)
+    assert [e.step for e in acc.Scalars("train/lr")] == [64, 128]
+    lrs = [e.value for e in acc.Scalars("train/lr")]
+    assert lrs[0] == pytest.approx(3e-4) and lrs[1] == pytest.approx(3e-5)  # linear decay to 10 %
+
+
+def test_bad_config_fails_before_work(tmp_path):
+    with pytest.raises(ValueError, match=r"ppo.lr=-0.001 must be > 0"):
+        tiny_config(ppo={"lr": -1e-3})
+    with pytest.raises(ValueError, match="policy.variant='bogus' unknown; allowed: height, prism, oracle"):
+        tiny_config("bogus")
+    with pytest.raises(ValueError, match="ppo.minibatches=3 must divide ppo.num_envs=4"):
+        tiny_config(ppo={"minibatches": 3})
+    with pytest.raises(ValueError, match="ppo: unknown field"):
+        tiny_config(ppo={"learning_rate": 1.0})
+    with pytest.raises(ValueError, match="policy=prism needs encoder.checkpoint"):
+        tiny_config("prism", encoder={"untrained": False})
+    with pytest.raises(ValueError, match="eval.seed=0 must differ from seed=0"):
+        tiny_config(eval={"seed": 0})
+    assert not any(tmp_path.iterdir())
+
+
+def _compose(overrides):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_container(compose(config_name="train", overrides=overrides), resolve=True)
+
+
+@pytest.mark.parametrize("policy", ["height", "prism", "oracle"])
+@pytest.mark.parametrize("ppo", ["default", "height_paper"])
+def test_hydra_configs_compose_and_validate(policy, ppo):
+    values = _compose([f"policy={policy}", f"ppo={ppo}", "encoder.untrained=true"])
+    cfg = TrainConfig.from_dict(values)
+    assert cfg.policy.variant == policy
+    assert cfg.run_name == f"{policy}_train_seed0"
+    if ppo == "default":
+        assert cfg.ppo == PPOConfig()  # the dataclass defaults mirror conf/ppo/default.yaml
+    else:
+        assert (cfg.ppo.num_envs, cfg.ppo.rollout_steps, cfg.ppo.epochs, cfg.ppo.minibatches) == (28, 30, 5, 2)
+        assert (cfg.ppo.lr, cfg.ppo.clip_epsilon, cfg.ppo.entropy_coeff, cfg.ppo.gamma, cfg.ppo.lmbda) == (
+            5e-5, 0.2, 0.01, 0.99, 0.95)
+    defaults = TrainConfig(policy=cfg.policy, ppo=cfg.ppo, env=cfg.env, encoder=cfg.encoder, run_name=cfg.run_name)
+    assert cfg.to_dict() == defaults.to_dict()  # conf/train.yaml mirrors TrainConfig
+
+
+def test_hydra_rejects_unknown_policy_and_negative_lr():
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="policy"):
+        _compose(["policy=bogus"])
+    with pytest.raises(ValueError, match="ppo.lr"):
+        TrainConfig.from_dict(_compose(["ppo.lr=-1"]))
