@@ -41,6 +41,9 @@ class SimConfig:
     wall_height: float = 1.0
     #: distance between tiled arenas in the shared PyBullet client (> arena + 2 walls: never touch)
     tile_spacing: float = 20.0
+    #: PyBullet cannot free collision shapes; past this many cached box shapes (~4.6 kB each) the
+    #: client is rebuilt from the current state
+    max_cached_shapes: int = 20000
 
     # --- time ---
     dt: float = 0.1

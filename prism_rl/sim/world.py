@@ -69,6 +69,7 @@ class World:
 
         # static geometry for the analytic caster: furniture then walls, padded to a fixed size
         walls = wall_boxes(cfg)
+        self.num_walls = len(walls)
         self.boxes = np.zeros((n, cfg.max_boxes + len(walls), 4))
         self.boxes[:, : len(walls)] = walls
         self.num_static = np.full(n, len(walls), dtype=np.int64)
@@ -180,25 +181,42 @@ class World:
             for flag in self.outcome.values():
                 flag[i] = False
             self.goal_distance[i] = np.linalg.norm(sc.robot_goal - sc.robot_position)
-            nw = len(wall_boxes(cfg))
+            nw = self.num_walls
             self.boxes[i, nw:] = 0.0
             self.boxes[i, nw : nw + sc.num_boxes] = sc.boxes
             self.num_static[i] = nw + sc.num_boxes
             self.crowd.reset(i, sc)
-            self._set_boxes(i, sc.boxes)
-            ox, oy = self.offsets[i]
-            for j, body in enumerate(self.human_bodies[i]):
-                if j < sc.num_humans:
-                    p.changeVisualShape(body, -1, rgbaColor=stiffness_colour(sc.human_stiffness[j]),
-                                        physicsClientId=self.client)
-                else:
-                    p.resetBasePositionAndOrientation(body, (ox, oy, _PARK_Z), (0, 0, 0, 1),
-                                                      physicsClientId=self.client)
-            gx, gy = sc.robot_goal
-            p.resetBasePositionAndOrientation(self.goal_bodies[i], (ox + gx, oy + gy, 0.005), (0, 0, 0, 1),
-                                              physicsClientId=self.client)
             self.prev_agents_position[i] = self.agents_position()[i]
+        if len(self._box_shapes) > cfg.max_cached_shapes:
+            self._rebuild_pybullet()  # bounds the memory of shapes PyBullet cannot free
+        else:
+            for i in env_ids:
+                self._dress(i)
         self._sync_bodies(env_ids)
+
+    def _dress(self, i: int) -> None:
+        """Make env ``i``'s PyBullet bodies match its state: boxes, human colours, parking, goal marker."""
+        cl = self.client
+        self._set_boxes(i, self.boxes[i, self.num_walls : self.num_static[i]])
+        ox, oy = self.offsets[i]
+        h = int(self.crowd.num_humans[i])
+        for j, body in enumerate(self.human_bodies[i]):
+            if j < h:
+                p.changeVisualShape(body, -1, rgbaColor=stiffness_colour(self.crowd.stiffness[i, j]), physicsClientId=cl)
+            else:
+                p.resetBasePositionAndOrientation(body, (ox, oy, _PARK_Z), (0, 0, 0, 1), physicsClientId=cl)
+        gx, gy = self.robot_goal[i]
+        p.resetBasePositionAndOrientation(self.goal_bodies[i], (ox + gx, oy + gy, 0.005), (0, 0, 0, 1),
+                                          physicsClientId=cl)
+
+    def _rebuild_pybullet(self) -> None:
+        """A fresh PyBullet client holding the current state of every env."""
+        p.disconnect(self.client)
+        self.client = p.connect(p.DIRECT)
+        self._build_bodies(wall_boxes(self.cfg))
+        for i in range(self.num_envs):
+            self._dress(i)
+        self._sync_bodies(range(self.num_envs))
 
     # ------------------------------------------------------------------- step
     def apply_action(self, action: np.ndarray) -> None:

@@ -54,8 +54,8 @@ def test_continuous_action_space_specs():
     env.close()
 
 
-def _rollout(seed, steps=60, num_envs=3):
-    env = CrowdNavEnv(num_envs=num_envs, seed=seed)
+def _rollout(seed, steps=60, num_envs=3, **overrides):
+    env = CrowdNavEnv(num_envs=num_envs, seed=seed, **overrides)
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
     frames = []
@@ -76,6 +76,14 @@ def test_same_seed_same_actions_bit_identical():
         assert torch.equal(x, y), key
     c = _rollout(12)
     assert not torch.equal(a[keys.AGENTS_POSITION], c[keys.AGENTS_POSITION])
+
+
+def test_pybullet_rebuild_keeps_the_episode():
+    """Rebuilding the PyBullet client at every reset (to free shapes) changes nothing."""
+    a, b = _rollout(3, steps=80, time_limit=3.0), _rollout(3, steps=80, time_limit=3.0, max_cached_shapes=0)
+    assert a["next", "done"].any(), "the rollout must cross a reset"
+    for key in (keys.OBS_LIDAR, keys.AGENTS_POSITION, keys.OBS_HUMANS, "reward"):
+        assert torch.equal(a["next"].get(key), b["next"].get(key)), key
 
 
 def test_env_i_has_its_own_scenario_stream():
