@@ -41,6 +41,10 @@ data:
     heading_noise_corr: 0.97
     epsilon: 0.1
 
+# standardise [px, py, vx, vy] with the train split's mean / std inside the saved encoder
+# (StandardizedEncoder); raw metres vs m/s made stiffness several times slower to learn
+standardize_inputs: true
+
 # prism_rl.models.PrismEncoderConfig fields (T is data.history)
 encoder:
   d_model: 64

@@ -28,7 +28,7 @@ is a goal-directed navigation policy, so the robot-centred local frame and the r
 context should look like a robot crossing the crowd toward a goal; the noise diversifies the
 encounters (head-on, crossing, overtaking) and keeps the robot from repeating one line.
 
-Build with ``prism-build-interactions`` (``python -m prism_rl.data.interactions``), which reads the
+Build with ``prism-build-interactions`` (``python -m prism_rl.data``), which reads the
 ``data`` section of ``conf/train_encoder.yaml``.
 """
 
@@ -569,7 +569,7 @@ def load_dataset(
     if not meta_file.exists():
         raise FileNotFoundError(
             f"no interaction dataset at {path} (missing meta.json); build it with "
-            f"`prism-build-interactions data.path={path}` (python -m prism_rl.data.interactions)"
+            f"`prism-build-interactions data.path={path}` (python -m prism_rl.data)"
         )
     meta = json.loads(meta_file.read_text())
     if meta.get("format_version") != FORMAT_VERSION:
@@ -607,6 +607,7 @@ def main() -> None:
     def _run(cfg: DictConfig) -> None:
         data = OmegaConf.to_container(cfg.data, resolve=True)
         overwrite = bool(data.pop("overwrite", False))
+        data.pop("build_if_missing", None)  # a trainer option
         data_cfg = config_from_dict(data)
         path = build_dataset(data_cfg, overwrite=overwrite)
         meta = json.loads((path / "meta.json").read_text())
@@ -616,6 +617,3 @@ def main() -> None:
 
     _run()
 
-
-if __name__ == "__main__":
-    main()

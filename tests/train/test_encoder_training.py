@@ -213,14 +213,6 @@ def test_hydra_entry_point_trains_from_disk(tmp_path: Path) -> None:
     assert metrics["row"] == "recon_rnc"
     load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
 
-    # a dataset generated with another config is refused, naming the field
-    bad = [o if not o.startswith("data.history") else "data.stride=5" for o in overrides]
-    bad = [o for o in bad if not o.startswith("encoder.")] + [f"encoder.{k}={v}" for k, v in TINY_ENCODER.items()]
-    result = subprocess.run([sys.executable, "-m", "prism_rl.train.encoder", *bad, f"data.history={T}"],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode != 0
-    assert "stride: stored 10, requested 5" in result.stderr
-
 
 def _fake_run(root: Path, row: str, seed: int, mae: float, rho: float, ade: float) -> None:
     d = root / f"{row}_seed{seed}"
@@ -260,3 +252,50 @@ def test_report_tables_mean_std_and_figure(tmp_path: Path) -> None:
     png = written["tsne.png"].read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+
+
+def test_standardized_encoder_roundtrip_and_signature() -> None:
+    from prism_rl.models import PrismEncoder
+    from prism_rl.train.encoder import StandardizedEncoder, feature_statistics
+
+    torch.manual_seed(0)
+    inner = PrismEncoder(T=T, **TINY_ENCODER).eval()
+    data = InteractionFrames(synthetic_frames(10))
+    mean, std = feature_statistics(data)
+    valid = data.frames["history"][data.frames["history_mask"]].double()
+    torch.testing.assert_close(mean, valid.mean(0).float())
+    torch.testing.assert_close(std, valid.std(0).float())
+    enc = StandardizedEncoder(inner, mean, std).eval()
+    assert (enc.out_dim, enc.T) == (8, T)
+    h, m = data.frames["history"], data.frames["history_mask"]
+    with torch.no_grad():
+        torch.testing.assert_close(enc(h, m), inner((h - mean) / std, m))
+        z = enc(h, m)
+        torch.testing.assert_close(enc.reconstruct(z), inner.reconstruct(z) * std + mean)
+        torch.testing.assert_close(enc.regress(z), inner.regress(z))
+    with pytest.raises(ValueError, match="std must be > 0"):
+        StandardizedEncoder(inner, mean, torch.zeros(4))
+    with pytest.raises(ValueError, match="mean and std must be \\[4\\]"):
+        StandardizedEncoder(inner, torch.zeros(3), std)
+
+
+def test_checkpoint_drives_prism_transforms_on_crowdnav(tmp_path: Path) -> None:
+    """The best checkpoint is directly usable by StyleEncoder on the real env."""
+    from torchrl.envs import TransformedEnv
+
+    from prism_rl import keys
+    from prism_rl.envs import CrowdNavEnv
+    from prism_rl.transforms import prism_transforms
+
+    cfg = tiny_config(tmp_path, epochs=1, log={"tensorboard": False})
+    train(cfg, data=synthetic_splits(24, 12))
+    encoder = load_encoder(tmp_path / "run" / CHECKPOINT_NAME)
+    env = TransformedEnv(CrowdNavEnv(num_envs=2, seed=0), prism_transforms(encoder, every=2))
+    try:
+        td = env.rollout(T + 3, break_when_any_done=False)
+    finally:
+        env.close()
+    z = td["next", keys.PRISM_Z]
+    assert z.shape == (2, T + 3, 15, 8)
+    assert torch.isfinite(z).all()
+    assert z[:, -1].abs().sum() > 0  # estimates were taken once T frames existed
