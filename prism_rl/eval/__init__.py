@@ -1,0 +1,29 @@
+"""Evaluation of prism-rl policies (paper section 4.2, Table 2) with confidence intervals.
+
+- :mod:`prism_rl.eval.episodes`: fixed evaluation scenarios, batched episodes, per-episode records,
+  the Table 2 metric definitions (:func:`~prism_rl.eval.episodes.metric_terms`), CSV files;
+- :mod:`prism_rl.eval.policies`: trained checkpoints and reference policies as :class:`PolicyBundle`;
+- :mod:`prism_rl.eval.ablations`: closed-loop ablations of PRISM's z / alpha inputs (transforms);
+- :mod:`prism_rl.eval.stats`: CIs across training seeds with an episode bootstrap, paired differences;
+- :mod:`prism_rl.eval.evaluate`: one ``prism-eval`` job; :mod:`prism_rl.eval.report`: ``prism-report``;
+- :mod:`prism_rl.eval.render`: top-down episode GIFs, also into TensorBoard.
+"""
+
+from prism_rl.eval.config import EvaluateConfig, ReportConfig
+from prism_rl.eval.episodes import (
+    METRICS,
+    RECORD_FIELDS,
+    TABLE2_METRICS,
+    make_eval_scenarios,
+    metric_terms,
+    read_records_csv,
+    run_episodes,
+    summarize,
+    write_records_csv,
+)
+from prism_rl.eval.evaluate import evaluate
+
+__all__ = [
+    "EvaluateConfig", "ReportConfig", "METRICS", "RECORD_FIELDS", "TABLE2_METRICS", "make_eval_scenarios",
+    "metric_terms", "read_records_csv", "run_episodes", "summarize", "write_records_csv", "evaluate",
+]

@@ -1,0 +1,316 @@
+"""Typed schemas of evaluation, statistics and reporting (twins of ``conf/evaluate.yaml``).
+
+Every number the evaluation code reads lives here, with its meaning; :meth:`EvaluateConfig.from_dict`
+validates a (Hydra) mapping before any work and names the offending field and the allowed values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "POLICY_SOURCES",
+    "CHECKPOINT_VARIANTS",
+    "BASELINE_POLICIES",
+    "ABLATIONS",
+    "CI_METHODS",
+    "HELPER_KEYS",
+    "AblationConfig",
+    "GoalPolicyConfig",
+    "RenderConfig",
+    "CIConfig",
+    "ReportConfig",
+    "EvaluateConfig",
+    "check",
+    "from_mapping",
+]
+
+#: Policies restored from a ``prism-train`` checkpoint (``variant`` in ``conf/evaluate.yaml``).
+CHECKPOINT_VARIANTS = ("height", "prism", "oracle")
+#: Checkpoint-free reference policies: uniform random actions, and a scripted goal seeker that
+#: ignores humans and furniture (a sanity floor, and the benchmark's policy).
+BASELINE_POLICIES = ("random", "goal")
+POLICY_SOURCES = CHECKPOINT_VARIANTS + BASELINE_POLICIES
+#: Closed-loop ablations of PRISM's inputs, applied after the PRISM transforms (policy=prism only).
+ABLATIONS = ("none", "alpha_removed", "z_shuffled", "z_zeroed")
+#: Keys of ``conf/evaluate.yaml`` that only build paths (Hydra interpolation inputs), not read here.
+HELPER_KEYS = ("hydra", "job_name", "sweep_name", "train_dir", "train_setting", "outputs")
+#: Confidence-interval methods across training seeds (see :mod:`prism_rl.eval.stats`).
+CI_METHODS = ("hierarchical", "t")
+
+
+def check(cond: bool, message: str) -> None:
+    """``ValueError(message)`` unless ``cond``."""
+    if not cond:
+        raise ValueError(message)
+
+
+def from_mapping(cls, values: Mapping[str, Any] | None, prefix: str):
+    """``cls(**values)`` refusing unknown fields with a message that lists the known ones."""
+    values = dict(values or {})
+    known = [f.name for f in fields(cls)]
+    unknown = sorted(set(values) - set(known))
+    check(not unknown, f"{prefix}: unknown field(s) {unknown}; known fields: {', '.join(known)}")
+    return cls(**values)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+@dataclass
+class AblationConfig:
+    """Settings of the closed-loop ablations (:mod:`prism_rl.eval.ablations`).
+
+    Attributes:
+        alpha_value: the constant that replaces alpha for ``alpha_removed``. 0 (default) is exactly
+            "input removed": a zero input contributes nothing through the first linear layer, as if
+            its weight column were deleted.
+        z_value: the constant that replaces every entry of z for ``z_zeroed`` (0: removed, as above).
+        shuffle_seed: seed of the per-episode permutations of ``z_shuffled``.
+    """
+
+    alpha_value: float = 0.0
+    z_value: float = 0.0
+    shuffle_seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_value", "z_value"):
+            v = getattr(self, name)
+            check(isinstance(v, (int, float)) and not isinstance(v, bool),
+                  f"ablation.{name}={v!r} must be a number")
+        check(_is_int(self.shuffle_seed) and self.shuffle_seed >= 0,
+              f"ablation.shuffle_seed={self.shuffle_seed!r} must be an int >= 0")
+
+
+@dataclass
+class GoalPolicyConfig:
+    """The scripted goal seeker (``variant=goal``): steer toward the goal, slow down to turn.
+
+    Attributes:
+        heading_gain: desired omega = heading_gain * heading error (rad/s per rad), clipped to w_max.
+        speed_cos_power: desired v = v_max * max(cos(error), 0) ** speed_cos_power.
+        tolerance_fraction: no velocity change while |desired - current| < this fraction of one
+            action increment (avoids dithering between increments).
+    """
+
+    heading_gain: float = 2.0
+    speed_cos_power: float = 2.0
+    tolerance_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("heading_gain", "speed_cos_power", "tolerance_fraction"):
+            v = getattr(self, name)
+            check(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0,
+                  f"goal_policy.{name}={v!r} must be a number > 0")
+
+
+@dataclass
+class RenderConfig:
+    """Top-down videos of evaluation episodes (:mod:`prism_rl.eval.render`).
+
+    Attributes:
+        episodes: how many evaluation scenarios to render (the first ones of the list; each is
+            replayed alone, deterministically, so it is the episode the records hold).
+        every: keep one frame every this many control steps.
+        width, height: PyBullet camera image size in pixels.
+        dpi: matplotlib figure resolution (the figure is width x height pixels).
+        playback_speed: GIF playback speed relative to real time (1: real time).
+        gif: write ``videos/episode_<k>.gif``.
+        tensorboard: add each video to the job's TensorBoard run (an animated image summary).
+    """
+
+    episodes: int = 1
+    every: int = 2
+    width: int = 320
+    height: int = 320
+    dpi: int = 100
+    playback_speed: float = 2.0
+    gif: bool = True
+    tensorboard: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("episodes", "every", "width", "height", "dpi"):
+            v = getattr(self, name)
+            check(_is_int(v) and v >= 1, f"render.{name}={v!r} must be an int >= 1")
+        check(isinstance(self.playback_speed, (int, float)) and self.playback_speed > 0,
+              f"render.playback_speed={self.playback_speed!r} must be a number > 0")
+
+
+@dataclass
+class CIConfig:
+    """Confidence intervals (:mod:`prism_rl.eval.stats`).
+
+    Attributes:
+        level: coverage of the intervals, in (0, 1).
+        method: ``hierarchical`` (two-stage percentile bootstrap: training seeds with replacement,
+            then episodes with replacement within each drawn seed) or ``t`` (Student-t interval
+            across the per-seed means; needs >= 2 seeds, else the episode bootstrap is used).
+        bootstrap: bootstrap replicates.
+        seed: seed of the bootstrap generator (reports are reproducible).
+    """
+
+    level: float = 0.95
+    method: str = "hierarchical"
+    bootstrap: int = 2000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.level, (int, float)) and 0.0 < self.level < 1.0,
+              f"ci.level={self.level!r} must be in (0, 1)")
+        check(self.method in CI_METHODS, f"ci.method={self.method!r} unknown; allowed: {', '.join(CI_METHODS)}")
+        check(_is_int(self.bootstrap) and self.bootstrap >= 2, f"ci.bootstrap={self.bootstrap!r} must be an int >= 2")
+        check(_is_int(self.seed) and self.seed >= 0, f"ci.seed={self.seed!r} must be an int >= 0")
+
+
+@dataclass
+class ReportConfig:
+    """``prism-report``: Table 2 and learning curves from a sweep directory.
+
+    Attributes:
+        ci: interval settings.
+        decimals: digits after the point in the tables.
+        differences: paired differences ``(a, b)`` reported as ``a - b`` rows, by method label
+            (``height``, ``prism``, ``oracle``, ``prism:<ablation>``); a pair with a missing side is skipped.
+        curve_tags: TensorBoard scalar tags drawn as learning curves (one panel each).
+        curve_points: points of the common frame grid the seeds are interpolated onto.
+        curve_band: ``minmax`` (band from the lowest to the highest seed) or ``std`` (mean +- 1 sd).
+        figure_width, figure_height: inches per panel.
+        dpi: PNG resolution.
+    """
+
+    ci: CIConfig = field(default_factory=CIConfig)
+    decimals: int = 2
+    differences: list = field(default_factory=lambda: [
+        ["prism", "height"], ["oracle", "height"],
+        ["prism:alpha_removed", "prism"], ["prism:z_shuffled", "prism"], ["prism:z_zeroed", "prism"]])
+    curve_tags: list = field(default_factory=lambda: [
+        "train/episode/success_rate", "train/episode/collision_rate"])
+    curve_points: int = 200
+    curve_band: str = "minmax"
+    figure_width: float = 5.0
+    figure_height: float = 3.5
+    dpi: int = 120
+
+    def __post_init__(self) -> None:
+        if isinstance(self.ci, Mapping):
+            self.ci = from_mapping(CIConfig, self.ci, "ci")
+        check(_is_int(self.decimals) and 0 <= self.decimals <= 6, f"decimals={self.decimals!r} must be an int in [0, 6]")
+        for pair in self.differences:
+            check(isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(p, str) for p in pair),
+                  f"differences: {pair!r} must be a pair of method labels [a, b]")
+        check(_is_int(self.curve_points) and self.curve_points >= 2,
+              f"curve_points={self.curve_points!r} must be an int >= 2")
+        check(self.curve_band in ("minmax", "std"), f"curve_band={self.curve_band!r} unknown; allowed: minmax, std")
+        check(_is_int(self.dpi) and self.dpi >= 10, f"dpi={self.dpi!r} must be an int >= 10")
+
+
+@dataclass
+class EvaluateConfig:
+    """Everything ``prism-eval`` reads (``conf/evaluate.yaml`` plus the ``env`` group).
+
+    Attributes:
+        variant: ``height`` | ``prism`` | ``oracle`` (from ``checkpoint``) or ``random`` | ``goal``
+            (reference policies, no checkpoint).
+        seed: the training seed of the checkpoint (a label of the records, checked against the
+            checkpoint's own config); ignored by the reference policies except as a label.
+        checkpoint: path of a ``prism-train`` checkpoint (``checkpoints/final.pt``); required for the
+            checkpoint variants.
+        encoder_checkpoint: replaces the encoder path recorded in a ``prism`` checkpoint (moved files);
+            the encoder's weight digest must still match the one the policy was trained with.
+        ablation: ``none`` | ``alpha_removed`` | ``z_shuffled`` | ``z_zeroed`` (``prism`` only).
+        episodes: evaluation episodes (the paper: 500 per setting).
+        eval_seed: seed of the evaluation scenario list; must differ from the training seed and the
+            trainer's periodic-evaluation seed. Same ``eval_seed`` and ``episodes``: same episodes.
+        num_envs: envs simulated together (capped at ``episodes``).
+        deterministic: argmax / mean actions (the paper's protocol); false samples.
+        device: torch device of the policy and the env outputs.
+        max_batched_steps: safety cap on batched env steps (0: derived from the time limit).
+        env: the ``env`` group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides; for a
+            checkpoint, the training env's other overrides are kept (the eval file's keys win).
+        checkpoint_template: the checkpoint path used when ``checkpoint`` is null for a checkpoint
+            variant (``conf/evaluate.yaml`` builds it from ``train_dir``, ``variant``, ``train_setting``
+            and ``seed``, matching ``prism-train``'s run names).
+        render: write videos of the first ``render_options.episodes`` evaluation episodes.
+        goal_policy, ablation_options, render_options: see their classes.
+        tensorboard: write the summary (and videos) to ``<job dir>/tb``.
+        num_threads: ``torch.set_num_threads`` for the job (null: torch's default; set 1 for
+            parallel local jobs).
+    """
+
+    variant: str = "height"
+    seed: int = 0
+    checkpoint: str | None = None
+    encoder_checkpoint: str | None = None
+    ablation: str = "none"
+    episodes: int = 500
+    eval_seed: int = 20_240_601
+    num_envs: int = 100
+    deterministic: bool = True
+    device: str = "cpu"
+    max_batched_steps: int = 0
+    env: dict = field(default_factory=lambda: {"setting": "train"})
+    checkpoint_template: str | None = None
+    render: bool = False
+    goal_policy: GoalPolicyConfig = field(default_factory=GoalPolicyConfig)
+    ablation_options: AblationConfig = field(default_factory=AblationConfig)
+    render_options: RenderConfig = field(default_factory=RenderConfig)
+    tensorboard: bool = True
+    num_threads: int | None = None
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "EvaluateConfig":
+        """Validate a mapping (e.g. the resolved Hydra config; its path-building helper keys
+        :data:`HELPER_KEYS` are ignored)."""
+        values = {k: v for k, v in dict(values).items() if k not in HELPER_KEYS}
+        nested = {"goal_policy": GoalPolicyConfig, "ablation_options": AblationConfig, "render_options": RenderConfig}
+        for name, klass in nested.items():
+            if name in values and not isinstance(values[name], klass):
+                values[name] = from_mapping(klass, values[name], name)
+        cfg = from_mapping(cls, values, "evaluate")
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> "EvaluateConfig":
+        check(self.variant in POLICY_SOURCES, f"variant={self.variant!r} unknown; allowed: {', '.join(POLICY_SOURCES)}")
+        check(self.ablation in ABLATIONS, f"ablation={self.ablation!r} unknown; allowed: {', '.join(ABLATIONS)}")
+        check(self.ablation == "none" or self.variant == "prism",
+              f"ablation={self.ablation!r} needs variant=prism (it edits PRISM's z / alpha), got variant={self.variant!r}")
+        check(_is_int(self.seed) and self.seed >= 0, f"seed={self.seed!r} must be an int >= 0")
+        check(_is_int(self.eval_seed) and self.eval_seed >= 0, f"eval_seed={self.eval_seed!r} must be an int >= 0")
+        check(_is_int(self.episodes) and self.episodes >= 1, f"episodes={self.episodes!r} must be an int >= 1")
+        check(_is_int(self.num_envs) and self.num_envs >= 1, f"num_envs={self.num_envs!r} must be an int >= 1")
+        check(_is_int(self.max_batched_steps) and self.max_batched_steps >= 0,
+              f"max_batched_steps={self.max_batched_steps!r} must be an int >= 0 (0: from the time limit)")
+        dev = str(self.device)
+        check(dev == "cpu" or dev.startswith("cuda"), f"device={dev!r} unknown; allowed: cpu, cuda, cuda:<index>")
+        check(isinstance(self.env, Mapping) and "setting" in self.env,
+              f"env must be a mapping with a 'setting' entry, got {self.env!r}")
+        check(isinstance(self.render, bool), f"render={self.render!r} must be true or false")
+        check(self.num_threads is None or (_is_int(self.num_threads) and self.num_threads >= 1),
+              f"num_threads={self.num_threads!r} must be null or an int >= 1")
+        if self.variant in CHECKPOINT_VARIANTS:
+            if self.checkpoint is None and self.checkpoint_template:
+                self.checkpoint = str(self.checkpoint_template)
+            check(self.checkpoint is not None,
+                  f"variant={self.variant} needs checkpoint=<path of a prism-train checkpoint> "
+                  f"(reference policies without one: {', '.join(BASELINE_POLICIES)})")
+            check(Path(self.checkpoint).is_file(), f"checkpoint={self.checkpoint!r}: no such file")
+        else:
+            check(self.checkpoint is None,
+                  f"variant={self.variant} is a reference policy and takes no checkpoint (got {self.checkpoint!r})")
+        if self.encoder_checkpoint is not None:
+            check(self.variant == "prism", "encoder_checkpoint is only read for variant=prism")
+            check(Path(self.encoder_checkpoint).is_file(), f"encoder_checkpoint={self.encoder_checkpoint!r}: no such file")
+        return self
+
+    @property
+    def method(self) -> str:
+        """The method label of the records: ``variant`` or ``variant:ablation``."""
+        return self.variant if self.ablation == "none" else f"{self.variant}:{self.ablation}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)

@@ -1,0 +1,133 @@
+"""One evaluation job: a policy x a setting x the evaluation scenario list -> files in a job directory.
+
+``<out_dir>/records.csv`` (one row per episode, :data:`~prism_rl.eval.episodes.RECORD_FIELDS`),
+``summary.json`` (Table 2 metrics, the resolved config, provenance, wall time),
+``tb/`` (TensorBoard: the summary as scalars, videos) and ``videos/episode_<k>.gif`` when rendering.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from prism_rl.eval.ablations import make_ablation
+from prism_rl.eval.config import CHECKPOINT_VARIANTS, EvaluateConfig, check
+from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize, write_json, write_records_csv
+from prism_rl.eval.policies import PolicyBundle, load_checkpoint_policy, merge_env_config, reference_policy
+
+__all__ = ["evaluate", "build_bundle"]
+
+
+def build_bundle(cfg: EvaluateConfig) -> PolicyBundle:
+    """The policy of ``cfg`` (checkpoint or reference) with its env factory."""
+    if cfg.variant in CHECKPOINT_VARIANTS:
+        bundle = load_checkpoint_policy(cfg.checkpoint, cfg.env, device=cfg.device, eval_seed=cfg.eval_seed,
+                                        encoder_checkpoint=cfg.encoder_checkpoint)
+        check(bundle.variant == cfg.variant,
+              f"variant={cfg.variant} but checkpoint {cfg.checkpoint} holds a {bundle.variant!r} policy")
+        check(bundle.train_seed == cfg.seed,
+              f"seed={cfg.seed} but checkpoint {cfg.checkpoint} was trained with seed={bundle.train_seed}")
+        held_out = {bundle.train_seed, bundle.info.get("train_eval_seed")}
+        check(cfg.eval_seed not in held_out,
+              f"eval_seed={cfg.eval_seed} must differ from the checkpoint's training seeds {sorted(held_out)}")
+        return bundle
+    return reference_policy(cfg.variant, cfg.env, device=cfg.device, eval_seed=cfg.eval_seed, seed=cfg.seed,
+                            goal_config=cfg.goal_policy)
+
+
+def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bundle: PolicyBundle | None = None,
+             progress: bool = False) -> dict[str, Any]:
+    """Run ``cfg.episodes`` deterministic episodes of ``cfg.env`` and write the job files.
+
+    Args:
+        cfg: a validated :class:`EvaluateConfig` or a mapping of its fields (validated here, before any work).
+        out_dir: the job directory.
+        bundle: an already built policy (tests; default: :func:`build_bundle`).
+        progress: print one line when done.
+
+    Returns:
+        the summary dict (also in ``summary.json``).
+    """
+    from prism_rl.sim import make_config
+
+    cfg = cfg if isinstance(cfg, EvaluateConfig) else EvaluateConfig.from_dict(cfg)
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    bundle = bundle or build_bundle(cfg)
+    env_cfg = merge_env_config(bundle.info.get("train_env"), cfg.env)
+    values = {k: v for k, v in env_cfg.items() if k not in ("setting", "name")}
+    sim_config = make_config(env_cfg["setting"], **values)
+    scenarios = make_eval_scenarios(sim_config, cfg.episodes, cfg.eval_seed)
+    num_envs = min(cfg.num_envs, cfg.episodes)
+    env = bundle.make_env(num_envs, scenarios)
+    ablation = make_ablation(cfg.ablation, cfg.ablation_options)
+    if ablation is not None:
+        env.append_transform(ablation)
+    meta = {"setting": sim_config.setting, "policy": cfg.method, "seed": cfg.seed, "eval_seed": cfg.eval_seed}
+    try:
+        t_run = time.perf_counter()
+        records = run_episodes(env, bundle.policy, cfg.episodes, deterministic=cfg.deterministic,
+                               max_batched_steps=cfg.max_batched_steps, metadata=meta)
+        run_seconds = time.perf_counter() - t_run
+    finally:
+        env.close()
+    summary = summarize(records)
+    write_records_csv(out_dir / "records.csv", records)
+    result = {
+        **meta, "metrics": summary, "num_envs": num_envs, "episodes": cfg.episodes,
+        "run_seconds": run_seconds, "policy_info": bundle.info, "config": cfg.to_dict(),
+    }
+    writer = None
+    try:
+        if cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(log_dir=str(out_dir / "tb"))
+            for name, value in summary.items():
+                if value == value:  # skip NaN
+                    writer.add_scalar(f"eval/{sim_config.setting}/{name}", value, bundle.info.get("frames", 0))
+        if cfg.render:
+            result["videos"] = _render(cfg, bundle, scenarios, out_dir, writer)
+    finally:
+        if writer is not None:
+            writer.flush()
+            writer.close()
+    result["wall_seconds"] = time.perf_counter() - t0
+    write_json(out_dir / "summary.json", result)
+    if progress:
+        rates = ", ".join(f"{k} {summary[k]:.3f}" for k in ("success", "collision", "timeout"))
+        print(f"[prism-eval] {cfg.method} seed={cfg.seed} {sim_config.setting}: {cfg.episodes} episodes in "
+              f"{run_seconds:.1f} s ({num_envs} envs): {rates} -> {out_dir}")
+    return result
+
+
+def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, writer) -> list[dict[str, Any]]:
+    from prism_rl.eval.render import add_gif_to_tensorboard, render_episode, write_gif
+
+    videos = []
+    for k in range(min(cfg.render_options.episodes, len(scenarios))):
+        env = bundle.make_env(1, [scenarios[k]])
+        ablation = make_ablation(cfg.ablation, cfg.ablation_options)
+        if ablation is not None:
+            env.append_transform(ablation)
+        try:
+            title = f"{cfg.method} seed {cfg.seed} | {scenarios[k].num_humans} humans | episode {k}"
+            episode = render_episode(env, bundle.policy, cfg.render_options, deterministic=cfg.deterministic, title=title)
+        finally:
+            env.close()
+        entry = {"episode": k, "outcome": episode.outcome, "frames": int(episode.frames.shape[0])}
+        if cfg.render_options.gif:
+            path = write_gif(out_dir / "videos" / f"episode_{k}.gif", episode, cfg.render_options.playback_speed)
+            entry["gif"] = str(path)
+        if writer is not None and cfg.render_options.tensorboard:
+            add_gif_to_tensorboard(writer, f"video/{cfg.method}/episode_{k}", episode,
+                                   bundle.info.get("frames", 0), cfg.render_options.playback_speed)
+        videos.append(entry)
+    return videos
+

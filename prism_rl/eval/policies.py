@@ -1,0 +1,215 @@
+"""Policies to evaluate: trained checkpoints (through an adapter over ``prism_rl.train.policy``)
+and two checkpoint-free references (uniform random, a scripted goal seeker).
+
+Everything evaluated is described by a :class:`PolicyBundle`: the module that writes ``"action"``
+and a factory of the env it needs (the base :class:`~prism_rl.envs.CrowdNavEnv` replaying the
+evaluation scenarios, plus, for a checkpoint, the trainer's transforms: PRISM transforms for
+``prism``, ``InitTracker`` and the GRU primer).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from prism_rl import keys
+from prism_rl.eval.config import CHECKPOINT_VARIANTS, GoalPolicyConfig
+
+__all__ = ["PolicyBundle", "RandomPolicy", "GoalSeekingPolicy", "reference_policy", "load_checkpoint_policy",
+           "merge_env_config"]
+
+
+@dataclass
+class PolicyBundle:
+    """A policy and the env it runs in.
+
+    Attributes:
+        policy: reads the env tensordict ``[E]``, writes ``"action"`` ``[E]`` (discrete) or ``[E, 2]``.
+        make_env: ``(num_envs, scenarios) -> env`` replaying ``scenarios`` (a list of
+            :class:`~prism_rl.sim.Scenario`), with whatever transforms the policy reads.
+        variant: ``height`` | ``prism`` | ``oracle`` | ``random`` | ``goal``.
+        train_seed: the training seed recorded in the checkpoint (None for reference policies).
+        info: provenance (checkpoint path, frames trained, training eval seed, ...).
+    """
+
+    policy: Callable
+    make_env: Callable
+    variant: str
+    train_seed: int | None = None
+    info: dict = field(default_factory=dict)
+
+
+def merge_env_config(train_env: Mapping[str, Any] | None, eval_env: Mapping[str, Any]) -> dict[str, Any]:
+    """The evaluation env mapping: the training env's overrides updated with the evaluation file's.
+
+    The evaluation file (``conf/env/<setting>.yaml``) sets ``setting`` and the human / box ranges;
+    other training overrides the network depends on (``lidar_rays``, ``action_space``, ...) carry over.
+    """
+    merged = {k: v for k, v in dict(train_env or {}).items() if k != "name"}
+    merged.update({k: v for k, v in dict(eval_env).items() if k != "name"})
+    return merged
+
+
+def _crowd_env_factory(env_cfg: Mapping[str, Any], device: str, eval_seed: int) -> Callable:
+    def make(num_envs: int, scenarios):
+        from prism_rl.envs import make_env
+
+        return make_env(dict(env_cfg), num_envs=num_envs, seed=eval_seed, device=device, scenarios=scenarios)
+
+    return make
+
+
+class RandomPolicy(TensorDictModuleBase):
+    """Uniform random discrete actions (``[E]`` int64 in ``[0, num_actions)``) from a seeded generator."""
+
+    in_keys: list = []
+    out_keys = [keys.ACTION]
+
+    def __init__(self, num_actions: int = 9, seed: int = 0):
+        super().__init__()
+        if not isinstance(num_actions, int) or num_actions < 1:
+            raise ValueError(f"num_actions={num_actions!r} must be an int >= 1")
+        self.num_actions = num_actions
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        action = torch.randint(0, self.num_actions, td.batch_size, generator=self.generator)
+        td.set(keys.ACTION, action.to(td.device))
+        return td
+
+
+class GoalSeekingPolicy(TensorDictModuleBase):
+    """Scripted reference: turn toward the goal and drive, ignoring humans and furniture.
+
+    Reads ``("observation", "robot")`` ``[E, 5]`` = ``[px, py, gx, gy, theta]`` and
+    ``("observation", "robot_velocity")`` ``[E, 2]`` = ``[v, omega]``; writes the discrete action
+    ``[E]`` whose ``(dv, dw)`` increments (``action_dv[i // 3]``, ``action_dw[i % 3]``) move
+    ``(v, omega)`` toward ``(v_max * max(cos e, 0) ** p, clip(k * e, +-w_max))`` with ``e`` the
+    heading error. Gains: :class:`~prism_rl.eval.config.GoalPolicyConfig`.
+    """
+
+    in_keys = [keys.OBS_ROBOT, keys.OBS_ROBOT_VELOCITY]
+    out_keys = [keys.ACTION]
+
+    def __init__(self, sim_config, config: GoalPolicyConfig | None = None):
+        super().__init__()
+        if sim_config.action_space != "discrete":
+            raise ValueError(f"variant=goal needs env.action_space=discrete, got {sim_config.action_space!r}")
+        self.cfg = config or GoalPolicyConfig()
+        self.v_max, self.w_max = float(sim_config.v_max), float(sim_config.w_max)
+        self.dv = torch.tensor(sim_config.action_dv, dtype=torch.float32)
+        self.dw = torch.tensor(sim_config.action_dw, dtype=torch.float32)
+
+    def _choose(self, desired: torch.Tensor, current: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Index into ``steps`` [3] of the increment bringing ``current`` closest to ``desired`` [E]."""
+        tol = self.cfg.tolerance_fraction * steps.abs().max()
+        err = desired - current
+        err = torch.where(err.abs() < tol, torch.zeros_like(err), err)
+        return (current[:, None] + steps[None, :] - (current + err)[:, None]).abs().argmin(-1)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        robot = td.get(keys.OBS_ROBOT).float().cpu()
+        vel = td.get(keys.OBS_ROBOT_VELOCITY).float().cpu()
+        heading = torch.atan2(robot[:, 3] - robot[:, 1], robot[:, 2] - robot[:, 0])
+        err = torch.remainder(heading - robot[:, 4] + math.pi, 2 * math.pi) - math.pi
+        w_des = (self.cfg.heading_gain * err).clamp(-self.w_max, self.w_max)
+        v_des = self.v_max * torch.cos(err).clamp_min(0.0) ** self.cfg.speed_cos_power
+        iv = self._choose(v_des, vel[:, 0], self.dv)
+        iw = self._choose(w_des, vel[:, 1], self.dw)
+        td.set(keys.ACTION, (iv * len(self.dw) + iw).to(torch.int64).to(td.device))
+        return td
+
+
+def reference_policy(variant: str, env_cfg: Mapping[str, Any], *, device: str = "cpu", eval_seed: int = 0,
+                     seed: int = 0, goal_config: GoalPolicyConfig | None = None) -> PolicyBundle:
+    """``random`` or ``goal`` as a :class:`PolicyBundle` on the plain env (no transforms)."""
+    from prism_rl.sim import make_config
+
+    values = dict(env_cfg)
+    setting = values.pop("setting", "train")
+    values.pop("name", None)
+    sim_config = make_config(setting, **values)
+    if variant == "random":
+        if sim_config.action_space != "discrete":
+            raise ValueError(f"variant=random needs env.action_space=discrete, got {sim_config.action_space!r}")
+        policy = RandomPolicy(len(sim_config.action_dv) * len(sim_config.action_dw), seed=seed)
+    elif variant == "goal":
+        policy = GoalSeekingPolicy(sim_config, goal_config)
+    else:
+        raise ValueError(f"reference policy {variant!r} unknown; allowed: random, goal")
+    return PolicyBundle(policy, _crowd_env_factory(env_cfg, device, eval_seed), variant, None, {})
+
+
+# ======================================================================= checkpoint adapter
+def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: str = "cpu", eval_seed: int = 0,
+                           encoder_checkpoint: str | None = None) -> PolicyBundle:
+    """Rebuild a ``prism-train`` checkpoint's actor and its env for evaluation.
+
+    Adapter over :mod:`prism_rl.train.policy` (``load_policy``, ``TrainConfig``, ``build_env``): the
+    network comes from the checkpoint's signature config and weights (``torch.load(weights_only=True)``
+    there), the env from the checkpoint's training config with ``env`` replaced by
+    :func:`merge_env_config` and the base env built over the evaluation scenarios. For ``prism``
+    the frozen encoder is reloaded (from ``encoder_checkpoint`` when given) and its weight digest
+    must equal the one the checkpoint was trained with; an untrained smoke-test encoder is rebuilt
+    from the training seed exactly as the trainer built it.
+
+    Raises:
+        ValueError: the checkpoint's variant is not a checkpoint variant, or the encoder differs.
+        prism_rl.train.policy.CheckpointError: the file is not a loadable policy checkpoint.
+    """
+    from prism_rl.train import policy as tp
+
+    payload = tp.load_checkpoint(path, "cpu")
+    signature = payload["signature"]
+    variant = signature.get("variant")
+    if variant not in CHECKPOINT_VARIANTS:
+        raise ValueError(f"checkpoint {path}: variant {variant!r} unknown; allowed: {', '.join(CHECKPOINT_VARIANTS)}")
+    config = dict(payload["config"])
+    env_cfg = merge_env_config(config.get("env"), eval_env)
+    config.update(env=env_cfg, device=device, resume=False, logger="none", progress=False)
+    if encoder_checkpoint is not None:
+        config["encoder"] = {**dict(config.get("encoder") or {}), "checkpoint": str(encoder_checkpoint)}
+    cfg = tp.TrainConfig.from_dict(config)
+
+    probe = _crowd_env_factory(env_cfg, "cpu", eval_seed)(1, None)
+    action_spec = probe.action_spec_unbatched
+    probe.close()
+    net, _ = tp.load_policy(path, map_location="cpu", action_spec=action_spec)
+    net = net.to(device).eval()
+
+    encoder = None
+    if variant == "prism":
+        rng_state = torch.get_rng_state()
+        try:
+            torch.manual_seed(cfg.seed)  # an untrained encoder is drawn right after this in the trainer
+            encoder = tp._load_encoder(cfg.encoder, device)
+        finally:
+            torch.set_rng_state(rng_state)
+        saved = signature.get("encoder")
+        current = tp._encoder_signature(encoder)
+        if saved is not None and saved.get("sha256") != current.get("sha256"):
+            raise ValueError(
+                f"checkpoint {path} was trained with encoder weights sha256 {saved.get('sha256')[:12]}..., "
+                f"the encoder loaded from {cfg.encoder.checkpoint!r} has {current.get('sha256')[:12]}...: "
+                "pass encoder_checkpoint=<the encoder this policy was trained with>")
+
+    base_factory = _crowd_env_factory(env_cfg, device, eval_seed)
+
+    def make_env(num_envs: int, scenarios):
+        def factory(n, seed, dev, env_mapping):
+            return base_factory(n, scenarios)
+
+        return tp.build_env(cfg, num_envs, eval_seed, net, encoder, factory)
+
+    counters = payload.get("counters", {})
+    info = {"checkpoint": str(path), "frames": int(counters.get("frames", 0)),
+            "updates": int(counters.get("updates", 0)), "train_eval_seed": int(cfg.eval.seed),
+            "train_setting": dict(payload["config"].get("env") or {}).get("setting"),
+            "train_env": dict(payload["config"].get("env") or {})}
+    return PolicyBundle(net.actor, make_env, variant, int(cfg.seed), info)

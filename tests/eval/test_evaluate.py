@@ -1,0 +1,126 @@
+"""``evaluate`` end to end: trained checkpoints (tiny, from the real trainer), ablations, files, errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from prism_rl import keys
+from prism_rl.eval.config import EvaluateConfig
+from prism_rl.eval.episodes import read_records_csv
+from prism_rl.eval.evaluate import build_bundle, evaluate
+
+ENV = {"setting": "less_crowded", "time_limit": 1.0}  # 10-step episodes
+
+
+def _train(root, variant: str, seed: int = 0):
+    from prism_rl.train.policy import train
+
+    run = root / f"{variant}_train_seed{seed}"
+    cfg = {"seed": seed, "total_frames": 16, "run_name": run.name, "progress": False, "logger": "none",
+           "env": {"setting": "train"}, "policy": {"variant": variant},
+           "ppo": {"num_envs": 2, "rollout_steps": 8, "minibatches": 1, "epochs": 1}, "eval": {"every": 0}}
+    if variant == "prism":
+        cfg["encoder"] = {"untrained": True, "config": {"d_model": 16, "heads": 2}}
+    train(cfg, run)
+    return run / "checkpoints" / "final.pt"
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("policy")
+    return {v: _train(root, v) for v in ("height", "prism")}
+
+
+def _cfg(**kw):
+    base = {"episodes": 4, "num_envs": 2, "env": ENV, "tensorboard": False}
+    base.update(kw)
+    return EvaluateConfig.from_dict(base)
+
+
+def test_checkpoint_evaluation_writes_records_and_summary(checkpoints, tmp_path):
+    out = evaluate(_cfg(variant="height", checkpoint=str(checkpoints["height"]), tensorboard=True), tmp_path)
+    records = read_records_csv(tmp_path / "records.csv")
+    assert [r["episode"] for r in records] == [0, 1, 2, 3]
+    assert {r["policy"] for r in records} == {"height"} and {r["setting"] for r in records} == {"less_crowded"}
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["metrics"]["success"] + summary["metrics"]["collision"] + summary["metrics"]["timeout"] == pytest.approx(1.0)
+    assert summary["policy_info"]["frames"] == 16 and summary["policy_info"]["checkpoint"] == str(checkpoints["height"])
+    assert out["metrics"] == pytest.approx(summary["metrics"], nan_ok=True)
+    assert list((tmp_path / "tb").glob("events.out.tfevents*"))
+
+
+def test_prism_checkpoint_with_ablations_plays_the_same_episodes(checkpoints, tmp_path):
+    seeds = {}
+    for ablation in ("none", "z_zeroed"):
+        evaluate(_cfg(variant="prism", checkpoint=str(checkpoints["prism"]), ablation=ablation), tmp_path / ablation)
+        recs = read_records_csv(tmp_path / ablation / "records.csv")
+        seeds[ablation] = [r["scenario_seed"] for r in recs]
+        assert {r["policy"] for r in recs} == {"prism" if ablation == "none" else "prism:z_zeroed"}
+    assert seeds["none"] == seeds["z_zeroed"]
+
+
+def test_prism_env_carries_the_transforms_and_the_ablation(checkpoints):
+    from prism_rl.eval.ablations import make_ablation
+    from prism_rl.eval.episodes import make_eval_scenarios
+    from prism_rl.sim import make_config
+
+    bundle = build_bundle(_cfg(variant="prism", checkpoint=str(checkpoints["prism"])))
+    env = bundle.make_env(2, make_eval_scenarios(make_config("less_crowded"), 2, 5))
+    env.append_transform(make_ablation("alpha_removed"))
+    try:
+        td = env.reset()
+        assert td[keys.PRISM_Z].shape[:2] == (2, 15)
+        td = bundle.policy(td)
+        out, _ = env.step_and_maybe_reset(td)
+        assert torch.equal(out["next", keys.PRISM_ALPHA], torch.zeros(2, 15))
+    finally:
+        env.close()
+
+
+def test_checkpoint_mismatches_are_refused(checkpoints):
+    with pytest.raises(ValueError, match=r"variant=prism but checkpoint .* holds a 'height' policy"):
+        build_bundle(_cfg(variant="prism", checkpoint=str(checkpoints["height"])))
+    with pytest.raises(ValueError, match=r"seed=3 but checkpoint .* was trained with seed=0"):
+        build_bundle(_cfg(variant="height", seed=3, checkpoint=str(checkpoints["height"])))
+    with pytest.raises(ValueError, match=r"eval_seed=0 must differ from the checkpoint's training seeds"):
+        build_bundle(_cfg(variant="height", eval_seed=0, checkpoint=str(checkpoints["height"])))
+
+
+def test_tampered_checkpoint_is_refused(tmp_path):
+    from prism_rl.train.policy import CheckpointError
+
+    bad = tmp_path / "bad.pt"
+    torch.save({"format": "prism-rl/policy-checkpoint", "obj": object.__new__(EvaluateConfig)}, bad)
+    with pytest.raises(CheckpointError, match="refusing to load"):
+        build_bundle(_cfg(variant="height", checkpoint=str(bad)))
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"variant": "ppo"}, "variant='ppo' unknown; allowed: height, prism, oracle, random, goal"),
+    ({"variant": "height", "ablation": "z_zeroed", "checkpoint": __file__},
+     "ablation='z_zeroed' needs variant=prism"),
+    ({"variant": "prism", "ablation": "z_noise"}, "ablation='z_noise' unknown; allowed: none, alpha_removed"),
+    ({"variant": "height"}, "variant=height needs checkpoint=<path of a prism-train checkpoint>"),
+    ({"variant": "height", "checkpoint": "/no/such.pt"}, "checkpoint='/no/such.pt': no such file"),
+    ({"variant": "goal", "checkpoint": __file__}, "variant=goal is a reference policy and takes no checkpoint"),
+    ({"variant": "goal", "episodes": 0}, "episodes=0 must be an int >= 1"),
+    ({"variant": "goal", "render_options": {"every": 0}}, "render.every=0 must be an int >= 1"),
+    ({"variant": "goal", "colour": 1}, "evaluate: unknown field(s) ['colour']"),
+    ({"variant": "goal", "env": {"num_humans": [0, 1]}}, "env must be a mapping with a 'setting' entry"),
+])
+def test_bad_config_fails_before_any_work(values, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
+                       .replace("]", r"\]")):
+        EvaluateConfig.from_dict(values)
+
+
+def test_reference_policy_and_unknown_env_option(tmp_path):
+    out = evaluate(_cfg(variant="goal"), tmp_path)
+    assert out["metrics"]["episodes"] == 4.0
+    assert not math.isnan(out["metrics"]["success"])
+    with pytest.raises(TypeError, match=r"unknown env option\(s\) \['lidar_beams'\]"):
+        evaluate(_cfg(variant="goal", env={"setting": "train", "lidar_beams": 10}), tmp_path / "bad")
