@@ -1,0 +1,6 @@
+"""Networks of prism-rl: the PRISM encoder (and, from ``height``, the HEIGHT actor-critic)."""
+
+from prism_rl.models.encoder import PrismEncoder, PrismEncoderConfig
+
+__all__ = ["PrismEncoder", "PrismEncoderConfig"]
+from prism_rl.models.height import HeightActorCritic, HeightConfig, make_height_actor_critic  # noqa: E402,F401

@@ -1,0 +1,93 @@
+"""PRISM's online part as TorchRL transforms (paper, section 3).
+
+:class:`TrajectoryHistory` -> :class:`StyleEncoder` (frozen encoder) -> :class:`StyleConfidence`,
+built in that order by :func:`prism_transforms`. The transforms know only TensorDict keys (the
+defaults are :mod:`prism_rl.keys`), so they compose onto any TorchRL env that exposes per-agent
+positions ``[*B, A, 2]`` and a validity mask ``[*B, A]``.
+"""
+
+from __future__ import annotations
+
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs.transforms import Compose
+
+from prism_rl.keys import (
+    AGENTS_ID,
+    AGENTS_POSITION,
+    AGENTS_VALID,
+    AGENTS_VELOCITY,
+)
+from prism_rl.transforms.confidence import StyleConfidence
+from prism_rl.transforms.history import TrajectoryHistory
+from prism_rl.transforms.style import StyleEncoder
+
+__all__ = ["StyleConfidence", "StyleEncoder", "TrajectoryHistory", "prism_transforms"]
+
+
+def prism_transforms(
+    encoder: nn.Module,
+    *,
+    T: int | None = None,
+    every: int = 10,
+    gate_radius: float = 2.5,
+    beta: float = 0.1,
+    gamma: float = 1.0,
+    encoder_dtype=None,
+    position_key: NestedKey = AGENTS_POSITION,
+    velocity_key: NestedKey | None = AGENTS_VELOCITY,
+    valid_key: NestedKey = AGENTS_VALID,
+    id_key: NestedKey | None = AGENTS_ID,
+    robot_index: int = 0,
+    dt: float = 0.1,
+    heading_key: NestedKey | None = None,
+    heading_index: int | None = None,
+    min_speed: float = 1e-3,
+    reset_key: NestedKey | None = None,
+) -> Compose:
+    """``Compose(TrajectoryHistory, StyleEncoder, StyleConfidence)`` with consistent keys.
+
+    Args:
+        encoder: the frozen style encoder (see :class:`StyleEncoder`).
+        T: history frames; default: ``encoder.T`` when the encoder has it, else 30. A ``T`` that
+            disagrees with ``encoder.T`` is an error.
+        every, gate_radius, encoder_dtype: :class:`StyleEncoder` schedule, gate and inference
+            dtype.
+        beta, gamma: :class:`StyleConfidence` smoothing and kernel width.
+        position_key ... min_speed: :class:`TrajectoryHistory` inputs by role (defaults match
+            :class:`prism_rl.envs.CrowdNavEnv`); ``robot_index`` is also the slot
+            :class:`StyleEncoder` never takes as a target.
+        reset_key: passed to all three (default: the env's reset keys).
+
+    Outputs use the :mod:`prism_rl.keys` ``PRISM_*`` keys.
+
+    Examples:
+        >>> from prism_rl.models import PrismEncoder
+        >>> t = prism_transforms(PrismEncoder(d_model=32, heads=2), every=10)
+        >>> [type(x).__name__ for x in t]
+        ['TrajectoryHistory', 'StyleEncoder', 'StyleConfidence']
+        >>> t[0].T
+        30
+    """
+    encoder_t = getattr(encoder, "T", None)
+    if T is None:
+        T = encoder_t if isinstance(encoder_t, int) and not isinstance(encoder_t, bool) else 30
+    elif isinstance(encoder_t, int) and encoder_t != T:
+        raise ValueError(f"prism_transforms: T={T!r} disagrees with the encoder's T={encoder_t}")
+    history = TrajectoryHistory(
+        T,
+        position_key=position_key,
+        velocity_key=velocity_key,
+        valid_key=valid_key,
+        id_key=id_key,
+        robot_index=robot_index,
+        dt=dt,
+        heading_key=heading_key,
+        heading_index=heading_index,
+        min_speed=min_speed,
+        reset_key=reset_key,
+    )
+    style = StyleEncoder(encoder, every=every, gate_radius=gate_radius, robot_index=robot_index,
+                         encoder_dtype=encoder_dtype, reset_key=reset_key)
+    confidence = StyleConfidence(beta=beta, gamma=gamma, reset_key=reset_key)
+    return Compose(history, style, confidence)

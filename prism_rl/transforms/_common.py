@@ -1,0 +1,169 @@
+"""Helpers shared by the PRISM transforms: reset masks, key/spec checks, lazily sized state."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.data import Composite, TensorSpec
+from torchrl.envs.transforms import Transform
+
+__all__ = ["StatefulTransform", "check_positive", "format_key"]
+
+
+def format_key(key: NestedKey) -> str:
+    """``("agents", "position")`` -> ``'("agents", "position")'``; ``"obs"`` -> ``'"obs"'``."""
+    key = unravel_key(key)
+    if isinstance(key, tuple):
+        return "(" + ", ".join(f'"{k}"' for k in key) + ")"
+    return f'"{key}"'
+
+
+class StatefulTransform(Transform):
+    """Base of the PRISM transforms: per-env state in registered buffers sized on first use.
+
+    Subclasses list their state in ``_state_names`` (registered as non-persistent buffers, ``None``
+    until the first reset or step tells the batch shape), implement ``_allocate(data)``,
+    ``_clear(mask)`` (``mask`` ``[*B]`` bool: the envs whose episode restarts) and
+    ``_update(data, reset_mask)`` (``reset_mask`` None on a step, ``[*B]`` on a reset: only those
+    envs take in the reset frame), and describe their inputs by role in ``_roles()``.
+    """
+
+    _state_names: tuple[str, ...] = ()
+
+    def __init__(self, in_keys: Sequence[NestedKey], out_keys: Sequence[NestedKey], reset_key):
+        super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
+        for name in self._state_names:
+            self.register_buffer(name, None, persistent=False)
+        self._batch_shape: torch.Size | None = None
+        self._user_reset_key = unravel_key(reset_key) if reset_key is not None else None
+
+    # ----------------------------------------------------------------- roles, keys, checks
+    def _roles(self) -> dict[str, NestedKey]:
+        """``{constructor argument name: key}`` of every input (for error messages)."""
+        raise NotImplementedError
+
+    def _get(self, data: TensorDictBase, role: str) -> torch.Tensor:
+        key = self._roles()[role]
+        value = data.get(key, None)
+        if value is None:
+            raise KeyError(
+                f"{type(self).__name__}: {role}={format_key(key)} not found in the tensordict "
+                f"(keys present: {sorted(map(format_key, data.keys(True, True)))}); pass the key "
+                f"your env uses as {role}=..."
+            )
+        return value
+
+    def _observation_leaf(self, observation_spec: Composite, role: str) -> TensorSpec:
+        key = self._roles()[role]
+        try:
+            return observation_spec[key]
+        except KeyError:
+            raise KeyError(
+                f"{type(self).__name__}: {role}={format_key(key)} is not in the env's observation "
+                f"spec (observation keys: "
+                f"{sorted(map(format_key, observation_spec.keys(True, True)))}); pass the key your "
+                f"env uses as {role}=..."
+            ) from None
+
+    # ------------------------------------------------------------------------ state
+    def _ensure_state(self, data: TensorDictBase, batch_shape: torch.Size, full_reset: bool) -> None:
+        if self._batch_shape is None or (full_reset and self._batch_shape != batch_shape):
+            self._batch_shape = torch.Size(batch_shape)
+            self._allocate(data)
+        elif self._batch_shape != batch_shape:
+            raise ValueError(
+                f"{type(self).__name__}: batch shape changed from {list(self._batch_shape)} to "
+                f"{list(batch_shape)} without a full reset"
+            )
+
+    def _allocate(self, data: TensorDictBase) -> None:
+        raise NotImplementedError
+
+    def _clear(self, mask: torch.Tensor) -> None:
+        raise NotImplementedError
+
+    def _batch_of(self, data: TensorDictBase) -> torch.Size:
+        raise NotImplementedError
+
+    def _update(self, data: TensorDictBase, reset_mask: torch.Tensor | None) -> TensorDictBase:
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------- torchrl hooks
+    def _reset_mask(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
+        """``[*B]`` bool: which envs are being reset (all of them when no ``_reset`` entry)."""
+        device = tensordict.device
+        if self._user_reset_key is not None:
+            reset_keys = [self._user_reset_key]
+        elif self.parent is not None:
+            reset_keys = list(self.parent.reset_keys)
+        else:
+            reset_keys = []
+        mask = None
+        for key in reset_keys:
+            value = tensordict.get(key, None)
+            if value is None:
+                continue
+            value = value.to(torch.bool)
+            n = len(batch_shape)
+            if value.ndim > n:
+                value = value.reshape(*value.shape[:n], -1).any(-1)
+            value = value.expand(batch_shape)
+            mask = value if mask is None else mask | value
+        if mask is None:
+            mask = torch.ones(batch_shape, dtype=torch.bool, device=device)
+        return mask
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        batch_shape = self._batch_of(next_tensordict)
+        if self._batch_shape is None:
+            # a step before any reset (e.g. a hand-made tensordict): start from empty state
+            self._ensure_state(next_tensordict, batch_shape, full_reset=True)
+            device = self._device_of(next_tensordict)
+            self._clear(torch.ones(batch_shape, dtype=torch.bool, device=device))
+        else:
+            self._ensure_state(next_tensordict, batch_shape, full_reset=False)
+        return self._update(next_tensordict, None)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch_shape = self._batch_of(tensordict_reset)
+        mask = self._reset_mask(tensordict, batch_shape).to(self._device_of(tensordict_reset))
+        full = bool(mask.all())
+        self._ensure_state(tensordict_reset, batch_shape, full_reset=full)
+        self._clear(mask)
+        return self._update(tensordict_reset, mask)
+
+    def _reset_on_native_autoreset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        return self._reset(tensordict, tensordict_reset)
+
+    def _device_of(self, data: TensorDictBase) -> torch.device:
+        if data.device is not None:
+            return data.device
+        return self._get(data, next(iter(self._roles()))).device
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        raise NotImplementedError(
+            f"{type(self).__name__} is stateful (it keeps per-env history across steps): use it "
+            "inside a TransformedEnv (env.append_transform(...)), not as a standalone module or a "
+            "replay-buffer transform"
+        )
+
+
+def check_positive(owner: str, name: str, value, *, integer: bool = False, allow_inf: bool = False):
+    """Raise ``ValueError`` unless ``value`` is a positive number (int when ``integer``)."""
+    if integer:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{owner}: {name} must be an int >= 1, got {value!r}")
+        return value
+    allowed = "a number > 0 (inf allowed)" if allow_inf else "a finite number > 0"
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}: {name} must be {allowed}, got {value!r}") from None
+    if not number > 0 or (number == float("inf") and not allow_inf):
+        raise ValueError(f"{owner}: {name} must be {allowed}, got {value!r}")
+    return number
