@@ -148,8 +148,8 @@ class StyleConfidence(StatefulTransform):
         run = fresh.any(-1)
         if bool(run.any()):
             self._ewma(z_raw[run], fresh[run], run)
-        data.set(self.z_key, self._z)
-        data.set(self.alpha_key, self._alpha)
+        data.set(self.z_key, self._z.clone())  # held across steps: hand out copies
+        data.set(self.alpha_key, self._alpha.clone())
         return data
 
     def _ewma(self, zhat: torch.Tensor, fresh: torch.Tensor, run: torch.Tensor) -> None:

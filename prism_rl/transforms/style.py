@@ -215,7 +215,7 @@ class StyleEncoder(StatefulTransform):
                 run = fresh.any(-1)  # the envs with at least one target to estimate
                 if bool(run.any()):
                     self._estimate(history, mask, fresh, run)
-        data.set(self.z_raw_key, self._z_raw)
+        data.set(self.z_raw_key, self._z_raw.clone())  # held across steps: hand out copies
         data.set(self.fresh_key, fresh)
         return data
 

@@ -73,6 +73,18 @@ def test_slot_reuse_restarts_the_target():
     assert frames[5][ALPHA][0, 1].item() == pytest.approx(math.exp(-0.4), rel=1e-5)
 
 
+def test_outputs_edited_in_place_do_not_touch_the_state():
+    env = make_env([2.0] * 10)
+    frames = run(env, 3)  # estimates at k = 1, 3; k = 4 holds them
+    before = frames[3][Z].clone()
+    frames[3][Z].mul_(0.0)
+    frames[3][ALPHA].mul_(0.0)
+    frames[3]["prism", "z_raw"].mul_(0.0)
+    nxt = env.rand_step(frames[3])["next"]
+    torch.testing.assert_close(nxt[Z], before)
+    assert (nxt[ALPHA][0, 1:] > 0).all() and (nxt["prism", "z_raw"][0, 1:] == 2.0).all()
+
+
 def test_specs_bound_alpha():
     env = TransformedEnv(LineCrowdEnv((2,), 3), Compose(
         TrajectoryHistory(3), StyleEncoder(ScriptedEncoder(4)), StyleConfidence()))
