@@ -58,7 +58,7 @@ encoder:
   regressor_hidden: 64
 
 optim:
-  lr: 1.0e-3
+  lr: 3.0e-3              # 1e-3: slower (smoke, 1e4 samples, 6 epochs: ADE 0.17 vs 0.12 m)
   weight_decay: 1.0e-4
   betas: [0.9, 0.999]
   eps: 1.0e-8

@@ -436,16 +436,20 @@ def _yaml_dump(data: dict[str, Any]) -> str:
     return OmegaConf.to_yaml(OmegaConf.create(data))
 
 
-def save_dataset(splits: dict[str, TensorDict], cfg: InteractionDataConfig, path: str | Path, overwrite: bool = False) -> Path:
+def save_dataset(
+    splits: dict[str, TensorDict], cfg: InteractionDataConfig, path: str | Path, overwrite: bool = False,
+    extra_meta: dict[str, Any] | None = None,
+) -> Path:
     """Write ``splits`` and ``cfg`` to ``path`` atomically (temporary sibling directory, then
-    ``os.replace``). An existing dataset is replaced only with ``overwrite=True``."""
+    ``os.replace``). An existing dataset is replaced only with ``overwrite=True``. ``extra_meta``
+    (e.g. the generation time) goes into ``meta.json``; the data files do not depend on it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.exists() and not overwrite:
         raise FileExistsError(f"dataset {path} exists; pass overwrite=True (data.overwrite=true) to rebuild it")
     tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
     try:
-        meta = {"format_version": FORMAT_VERSION, "splits": {}}
+        meta = {"format_version": FORMAT_VERSION, **(extra_meta or {}), "splits": {}}
         for name in SPLITS:
             td = splits[name]
             td.memmap(tmp / name)
@@ -475,8 +479,13 @@ def build_dataset(cfg: InteractionDataConfig, overwrite: bool = False) -> Path:
     path = Path(cfg.path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"dataset {path} exists; pass overwrite=True (data.overwrite=true) to rebuild it")
+    import time
+
+    start = time.perf_counter()
     frames = generate_frames(cfg)
-    return save_dataset(split_by_episode(frames, cfg.split, cfg.seed), cfg, path, overwrite=overwrite)
+    seconds = time.perf_counter() - start
+    return save_dataset(split_by_episode(frames, cfg.split, cfg.seed), cfg, path, overwrite=overwrite,
+                        extra_meta={"generation_seconds": round(seconds, 1)})
 
 
 class InteractionFrames:
@@ -526,19 +535,25 @@ class InteractionFrames:
 
     def batches(
         self, batch_frames: int, shuffle: bool = False, generator: torch.Generator | None = None,
-        crop_agents: bool = True,
+        crop_agents: bool = True, min_targets: int = 2,
     ) -> Iterator[TensorDict]:
         """Minibatches of ``batch_frames`` frames (the last may be smaller).
 
-        With ``crop_agents`` the agent axis is cut after the last slot that holds any valid frame in
-        the batch (padding slots carry no information; the encoder masks them anyway).
+        A last batch with fewer than ``min_targets`` targets is merged into the one before it (RnC
+        needs two samples), so every target is in exactly one batch. With ``crop_agents`` the agent
+        axis is cut after the last slot that holds any valid frame in the batch (padding slots carry
+        no information; the encoder masks them anyway).
         """
         if batch_frames < 1:
             raise ValueError(f"batch_frames must be >= 1, got {batch_frames}")
         n = self.num_frames
         order = torch.randperm(n, generator=generator) if shuffle else torch.arange(n)
-        for lo in range(0, n, batch_frames):
-            batch = self.frames[order[lo : lo + batch_frames]]
+        starts = list(range(0, n, batch_frames))
+        if len(starts) > 1 and int(self.frames["target"][order[starts[-1]:]].sum()) < min_targets:
+            starts.pop()
+        bounds = starts[1:] + [n]
+        for lo, hi in zip(starts, bounds):
+            batch = self.frames[order[lo:hi]]
             if crop_agents:
                 used = batch["history_mask"].any(dim=-1).any(dim=0)  # [A]
                 last = int(used.nonzero().max()) + 1 if bool(used.any()) else 1
@@ -611,7 +626,8 @@ def main() -> None:
         data_cfg = config_from_dict(data)
         path = build_dataset(data_cfg, overwrite=overwrite)
         meta = json.loads((path / "meta.json").read_text())
-        print(f"wrote {path}: " + ", ".join(
+        took = f" in {meta['generation_seconds']} s" if "generation_seconds" in meta else ""
+        print(f"wrote {path}{took}: " + ", ".join(
             f"{k} {v['targets']} targets / {v['frames']} frames / {v['episodes']} episodes"
             for k, v in meta["splits"].items()))
 

@@ -96,7 +96,7 @@ class ObjectiveConfig(PrismLossConfig):
 class OptimConfig:
     """AdamW. ``grad_clip``: max global gradient norm (None: no clipping)."""
 
-    lr: float = 1e-3
+    lr: float = 3e-3
     weight_decay: float = 1e-4
     betas: tuple[float, float] = (0.9, 0.999)
     eps: float = 1e-8
@@ -367,8 +367,6 @@ def embed(encoder, loss: PrismLoss, data: InteractionFrames, batch_frames: int, 
             batch = batch.to(device)
             _, terms, out = forward_batch(encoder, loss, batch)
             b = out["z"].shape[0]
-            if b < 2:
-                continue
             count += b
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v) * b

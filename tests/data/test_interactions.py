@@ -210,3 +210,12 @@ def test_build_command_writes_dataset(tmp_path: Path) -> None:
     data = load_dataset(out)
     assert sum(d.num_targets for d in data.values()) >= 40
     assert (out / "config.yaml").read_text().count("num_samples: 40") == 1
+
+
+def test_small_last_batch_is_merged(frames: TensorDict) -> None:
+    data = InteractionFrames(frames[:5].clone())
+    data.frames["target"][4] = False
+    data.frames["target"][4, 1] = True  # the last frame holds a single target
+    sizes = [b.batch_size[0] for b in data.batches(2)]
+    assert sizes == [2, 3]
+    assert sum(int(b["target"].sum()) for b in data.batches(2)) == data.num_targets
