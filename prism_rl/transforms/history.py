@@ -45,7 +45,8 @@ class TrajectoryHistory(StatefulTransform):
     1. the angle read from ``heading_key`` at that frame, when a ``heading_key`` is given;
     2. the direction of the robot's most recent moving velocity before that frame (same episode);
     3. the direction of its earliest moving velocity later in the window (a robot that has not
-       moved since the reset, e.g. on the reset frame, where velocities are zero by contract);
+       moved since the reset, e.g. on the reset frame, where velocities are zero by contract;
+       every frame of the window is in the past, so this stays causal);
     4. the world x-axis (the robot has not moved at all since the reset).
 
     Rules 1-3 make the history invariant to translating and rotating the world. Velocities are
@@ -296,8 +297,8 @@ class TrajectoryHistory(StatefulTransform):
             self._heading = torch.cat((self._heading[..., 1:, :], head[..., None, :]), dim=-2)
             self._carry = head
             self._history = self._local(self._frames, self._valid, self._heading, r)
-        data.set(self.history_key, self._history)
-        data.set(self.mask_key, self._valid)
+        data.set(self.history_key, self._history.clone())  # copies: callers may edit in place
+        data.set(self.mask_key, self._valid.clone())
         return data
 
     def _push_reset_frame(self, mask, pos, valid, vel, ids, heading, r) -> None:

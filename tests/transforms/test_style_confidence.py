@@ -80,7 +80,12 @@ def test_outputs_edited_in_place_do_not_touch_the_state():
     frames[3][Z].mul_(0.0)
     frames[3][ALPHA].mul_(0.0)
     frames[3]["prism", "z_raw"].mul_(0.0)
+    history_before = frames[3]["prism", "history"].clone()
+    frames[3]["prism", "history_mask"].fill_(False)
+    frames[3]["prism", "history"].fill_(7.0)
     nxt = env.rand_step(frames[3])["next"]
+    assert nxt["prism", "history_mask"].all()
+    torch.testing.assert_close(nxt["prism", "history"], history_before)  # nobody moves
     torch.testing.assert_close(nxt[Z], before)
     assert (nxt[ALPHA][0, 1:] > 0).all() and (nxt["prism", "z_raw"][0, 1:] == 2.0).all()
 
