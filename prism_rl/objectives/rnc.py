@@ -64,6 +64,8 @@ def _check_inputs(z: torch.Tensor, mu: torch.Tensor, temperature: float) -> None
         raise ValueError(f"rnc_loss: z must be a floating-point tensor, got dtype {z.dtype}")
     if not float(temperature) > 0.0:
         raise ValueError(f"rnc_loss: temperature must be > 0, got {temperature}")
+    if not bool(torch.isfinite(mu).all()):
+        raise ValueError("rnc_loss: mu must be finite (NaN marks the robot / padding: select targets first)")
 
 
 def rnc_loss(
@@ -91,22 +93,20 @@ def rnc_loss(
         0.2102
     """
     _check_inputs(z, mu, temperature)
-    b = z.shape[0]
-    off_diag = ~torch.eye(b, dtype=torch.bool, device=z.device)
-
-    # [B, B-1]: every anchor's row without itself.
-    logits = (-pairwise_distance(z, eps) / temperature)[off_diag].view(b, b - 1)
     mu = mu.to(z.dtype)
-    label_dist = (mu.unsqueeze(1) - mu.unsqueeze(0)).abs()[off_diag].view(b, b - 1)
-
-    # Sort each row by label distance; ties keep a deterministic order (stable sort).
+    logits = -pairwise_distance(z, eps) / temperature  # [B, B]
+    label_dist = (mu.unsqueeze(1) - mu.unsqueeze(0)).abs()  # [B, B]
+    # The anchor itself gets label distance -1: a stable sort puts it first in its own row, and
+    # dropping sorted column 0 removes it (cheaper than gathering the off-diagonal entries).
+    label_dist.diagonal().fill_(-1.0)
     label_sorted, order = label_dist.sort(dim=1, stable=True)
-    logits_sorted = logits.gather(1, order)
+    label_sorted = label_sorted[:, 1:].contiguous()  # [B, B-1]
+    logits_sorted = logits.gather(1, order)[:, 1:]  # [B, B-1]
 
     # suffix_lse[i, m] = logsumexp(logits_sorted[i, m:]).
     suffix_lse = torch.logcumsumexp(logits_sorted.flip(1), dim=1).flip(1)
     # First sorted position of each entry's tie group: all tied j belong to the denominator.
-    first = torch.searchsorted(label_sorted.contiguous(), label_sorted.contiguous(), side="left")
+    first = torch.searchsorted(label_sorted, label_sorted, side="left")
     denominators = suffix_lse.gather(1, first)
 
     return (denominators - logits_sorted).mean()

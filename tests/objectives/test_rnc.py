@@ -143,3 +143,8 @@ def test_pairwise_distance_is_exact() -> None:
 def test_bad_input_raises(z, mu, tau, message) -> None:
     with pytest.raises(ValueError, match=message):
         rnc_loss(z, mu, temperature=tau)
+
+
+def test_nan_label_raises() -> None:
+    with pytest.raises(ValueError, match="mu must be finite"):
+        rnc_loss(torch.zeros(3, 2), torch.tensor([0.1, float("nan"), 0.3]))
