@@ -32,7 +32,7 @@ num_envs: 100             # envs stepped together (batched); capped at `episodes
 deterministic: true       # argmax actions (the paper's protocol)
 device: cpu               # cpu | cuda | cuda:<i>
 max_batched_steps: 0      # safety cap; 0 = (ceil(episodes / num_envs) + 1) * (time limit steps + 1)
-num_threads: null         # torch threads per job (set 1 with hydra/launcher=joblib)
+num_threads: 1            # torch threads per job (null: torch's default; 1 is faster on a busy CPU)
 tensorboard: true         # summary scalars (and videos) in <job dir>/tb
 
 render: false             # true: top-down GIFs of the first render_options.episodes episodes

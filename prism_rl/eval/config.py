@@ -237,8 +237,10 @@ class EvaluateConfig:
         render: write videos of the first ``render_options.episodes`` evaluation episodes.
         goal_policy, ablation_options, render_options: see their classes.
         tensorboard: write the summary (and videos) to ``<job dir>/tb``.
-        num_threads: ``torch.set_num_threads`` for the job (null: torch's default; set 1 for
-            parallel local jobs).
+        num_threads: ``torch.set_num_threads`` for the job (null: torch's default). Default 1: the
+            policy is small, and on a busy machine OpenMP threads waiting for each other cost far
+            more than they save (measured on the 2-core dev machine at load ~6.7: HEIGHT forward
+            for 100 envs 8 ms with 1 thread, 464 ms with 2).
     """
 
     variant: str = "height"
@@ -259,7 +261,7 @@ class EvaluateConfig:
     ablation_options: AblationConfig = field(default_factory=AblationConfig)
     render_options: RenderConfig = field(default_factory=RenderConfig)
     tensorboard: bool = True
-    num_threads: int | None = None
+    num_threads: int | None = 1
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "EvaluateConfig":

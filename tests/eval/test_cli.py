@@ -89,3 +89,29 @@ def test_bad_override_fails_before_any_work():
     with pytest.raises(ValueError, match=r"checkpoint='/nonexistent/height_train_seed0/checkpoints/final.pt': "
                                          "no such file"):
         EvaluateConfig.from_dict(_compose(["variant=height", "train_dir=/nonexistent"]))
+
+
+def test_basic_launcher_runs_jobs_in_one_process_without_leaks(tmp_path, monkeypatch):
+    """Hydra's default launcher runs the jobs one after another in this process: each job closes its
+    env (PyBullet client) and TensorBoard writer, and writes only its own directory."""
+    import pybullet
+
+    from prism_rl.eval.cli import eval_main
+
+    before = [c for c in range(16) if pybullet.isConnected(c)]
+    argv = ["prism-eval", "-m", "variant=goal,random", "episodes=2", "num_envs=2", "+env.time_limit=0.5",
+            f"outputs={tmp_path}", "sweep_name=basic", "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"]
+    monkeypatch.setattr(sys, "argv", argv)
+    eval_main()
+    assert [c for c in range(16) if pybullet.isConnected(c)] == before
+    sweep = tmp_path / "basic"
+    for job in ("goal_none_train_seed0", "random_none_train_seed0"):
+        assert len(read_records_csv(sweep / job / "records.csv")) == 2
+        events = list((sweep / job / "tb").glob("events.out.tfevents*"))
+        assert len(events) == 1
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        acc = EventAccumulator(str(sweep / job / "tb"))
+        acc.Reload()
+        assert "eval/train/success" in acc.Tags()["scalars"]
+
