@@ -8,15 +8,16 @@ Table 1), loads (or, with ``data.build_if_missing=true``, builds) the interactio
   embeddings in the projector (mu as metadata), hyperparameters with the test metrics;
 - ``checkpoint_best.pt``: the weights with the lowest validation objective and their configs,
   written atomically, loadable with ``torch.load(..., weights_only=True)``; :func:`load_encoder`
-  returns the frozen ``PrismEncoder`` that ``StyleEncoder`` takes;
+  returns the frozen encoder (:class:`StandardizedEncoder` around the ``PrismEncoder``) that
+  ``StyleEncoder`` takes;
 - ``metrics.json``: the test metrics of the best checkpoint (what the report aggregates);
 - ``test_embeddings.pt``: ``z`` and ``mu`` of the fixed test subset (for the t-SNE figure).
 
 Table 1 in one multirun (7 rows x 3 seeds), then the report (see ``docs/table1/README.md``)::
 
-    prism-build-interactions
+    prism-build-interactions                  # python -m prism_rl.data
     prism-train-encoder -m objective=full,recon_only,reg_only,rnc_only,recon_reg,rnc_reg,recon_rnc seed=0,1,2
-    prism-encoder-report outputs/encoder/sweep_<stamp> --out docs/table1
+    prism-encoder-report outputs/encoder/sweep_<stamp> --out docs/table1   # python -m prism_rl.train.encoder report ...
 
 The training loop reads top to bottom in :func:`train`: numbers live in :class:`EncoderTrainConfig`.
 """

@@ -18,7 +18,6 @@ from prism_rl.data import (
     InteractionDataConfig,
     InteractionFrames,
     NoisyGoalSeeker,
-    build_dataset,
     config_from_dict,
     generate_frames,
     load_dataset,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import subprocess
@@ -13,7 +12,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from prism_rl.data import InteractionDataConfig, InteractionFrames, save_dataset, split_by_episode
+from prism_rl.data import InteractionFrames, save_dataset, split_by_episode
 from prism_rl.train.encoder import (
     CHECKPOINT_NAME,
     CONFIG_DIR,
