@@ -19,6 +19,9 @@ log_every: 1            # updates between TensorBoard scalars
 episode_window: 200     # recent episodes behind the success / collision / timeout rates
 progress: true          # tqdm bar: frames, frames/s, recent success rate
 logger: tensorboard     # tensorboard | none
+collector: sync         # sync: collect then optimise (deterministic) | async: a worker process collects the
+                        # next batch while this one optimises (~2x frames/s on 2 free cores, not bitwise
+                        # deterministic, batches one policy update behind)
 torch_threads: 1        # torch.set_num_threads (0: torch default); 1 wins on a small shared CPU, where
                         # two OpenMP threads spin-wait on each other while the simulator holds a core
 

@@ -31,6 +31,7 @@ after the checkpoint are purged so the curves continue in the same run.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import json
 import math
@@ -49,11 +50,8 @@ import numpy as np
 import torch
 
 from prism_rl import keys
-from prism_rl.models.height import (
-    RECURRENT_STATE_KEY,
-    HeightActorCritic,
-    HeightConfig,
-)
+from prism_rl.models.height import VARIANTS as VARIANTS_ALL
+from prism_rl.models.height import HeightActorCritic, HeightConfig
 
 __all__ = [
     "CONF_DIR",
@@ -79,6 +77,7 @@ LR_SCHEDULES = ("linear", "constant")
 LOSS_CRITIC_TYPES = ("l2", "l1", "smooth_l1")
 LOGGERS = ("tensorboard", "none")
 VALUE_ESTIMATES = ("collected", "recompute")
+COLLECTORS = ("sync", "async")
 EPISODE_RETURN_KEY = "episode_reward"
 
 
@@ -228,6 +227,10 @@ class TrainConfig:
         torch_threads: ``torch.set_num_threads`` for this process (0: leave torch's default). 1 is
             fastest on a small shared CPU: the simulator runs in the same process between network
             calls, and two OpenMP threads spin-wait on each other whenever a core is taken.
+        collector: ``sync`` (collect, then optimise; deterministic given ``seed``) or ``async`` (a
+            worker process collects the next batch while this one optimises: about twice the
+            frames/s when two cores are free; the batch is collected by a policy one update behind,
+            which PPO's stored behaviour log-probs account for; not bitwise deterministic).
         env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides.
         prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`.
     """
@@ -243,6 +246,7 @@ class TrainConfig:
     progress: bool = True
     logger: str = "tensorboard"
     torch_threads: int = 1
+    collector: str = "sync"
     env: dict = field(default_factory=lambda: {"setting": "train"})
     policy: HeightConfig = field(default_factory=HeightConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -282,6 +286,8 @@ class TrainConfig:
                f"episode_window={self.episode_window!r} must be an int >= 1")
         _check(isinstance(self.torch_threads, int) and self.torch_threads >= 0,
                f"torch_threads={self.torch_threads!r} must be an int >= 0 (0: torch's default)")
+        _check(self.collector in COLLECTORS,
+               f"collector={self.collector!r} unknown; allowed: {', '.join(COLLECTORS)}")
         _check(self.logger in LOGGERS, f"logger={self.logger!r} unknown; allowed: {', '.join(LOGGERS)}")
         _check(bool(self.run_name) and "/" not in str(self.run_name) and str(self.run_name) not in (".", ".."),
                f"run_name={self.run_name!r} must be a non-empty name without '/'")
@@ -453,6 +459,17 @@ def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic
     return TransformedEnv(base, Compose(*transforms))
 
 
+def _worker_env(cfg_values: Mapping[str, Any], num_envs: int, seed: int, encoder: torch.nn.Module | None,
+                env_factory: Callable | None):
+    """The training env, built inside an async collector's worker process."""
+    cfg = TrainConfig.from_dict(cfg_values)
+    if cfg.torch_threads:
+        torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(seed)
+    net = HeightActorCritic(cfg.policy)  # for its GRU primer only
+    return build_env(cfg, num_envs, seed, net, encoder, env_factory)
+
+
 # ================================================================================== episodes
 class EpisodeWindow:
     """Statistics of the most recent finished episodes (``("episode", name)`` at ``done``)."""
@@ -508,7 +525,8 @@ class EpisodeWindow:
 
 
 @torch.no_grad()
-def evaluate_policy(env, actor, episodes: int, max_steps: int, seed: int | None = None) -> dict[str, float]:
+def evaluate_policy(env, actor, episodes: int, max_steps: int, seed: int | None = None,
+                    window: "EpisodeWindow | None" = None) -> dict[str, float]:
     """Run the first episode of every env of ``env`` (``episodes`` = its batch size) with deterministic
     actions and return success / collision / timeout rates and means (nav time, path length over
     successes). ``seed`` (if given) re-seeds the env first so every call replays the same episodes."""
@@ -519,7 +537,8 @@ def evaluate_policy(env, actor, episodes: int, max_steps: int, seed: int | None 
     n = env.batch_size[0]
     if n != episodes:
         raise ValueError(f"evaluation env has {n} envs, expected {episodes}")
-    window = EpisodeWindow(n)
+    window = EpisodeWindow(n) if window is None else window
+    start = window.total
     finished = torch.zeros(n, dtype=torch.bool, device=env.device)
     td = env.reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -535,7 +554,7 @@ def evaluate_policy(env, actor, episodes: int, max_steps: int, seed: int | None 
                 break
             td = nxt
     out = window.summary()
-    out["episodes"] = float(window.total)
+    out["episodes"] = float(window.total - start)
     return out
 
 
@@ -605,9 +624,11 @@ class PolicyTrainer:
 
         if payload is not None:
             self._restore(payload, last)
-        env_seed = cfg.seed if self.updates == 0 else int(
+        self.env_seed = cfg.seed if self.updates == 0 else int(
             np.random.SeedSequence([cfg.seed, self.updates]).generate_state(1)[0])
-        self.env = build_env(cfg, ppo.num_envs, env_seed, self.net, self.encoder, self.env_factory)
+        # async: the training env lives in the collector's worker process
+        self.env = None if cfg.collector == "async" else build_env(
+            cfg, ppo.num_envs, self.env_seed, self.net, self.encoder, self.env_factory)
         self.eval_env = None
         if cfg.eval.every > 0:
             self.eval_env = build_env(cfg, cfg.eval.episodes, cfg.eval.seed, self.net, self.encoder,
@@ -772,6 +793,10 @@ class PolicyTrainer:
 
         ppo = self.cfg.ppo
         self.compute_advantage(data)
+        # only what the loss reads (drops "next", the PRISM history, ...): cheaper minibatch indexing
+        # (the stale trunk features are dropped too: the actor recomputes them for the value head)
+        data = data.select(*self.net.actor.in_keys, keys.ACTION, "action_log_prob", "advantage", "value_target",
+                           "state_value")
         n = data.shape[0]
         per = n // ppo.minibatches
         sums: dict[str, float] = {}
@@ -810,12 +835,18 @@ class PolicyTrainer:
         if remaining <= 0:
             return last_metrics
         batches = math.ceil(remaining / ppo.frames_per_batch)
-        collector = Collector(
-            self.env, self.net.operator, frames_per_batch=ppo.frames_per_batch,
-            total_frames=batches * ppo.frames_per_batch, device=self.device,
-            auto_register_policy_transforms=False)
+        common = dict(frames_per_batch=ppo.frames_per_batch, total_frames=batches * ppo.frames_per_batch,
+                      device=self.device, auto_register_policy_transforms=False)
+        if cfg.collector == "async":
+            env_fn = functools.partial(_worker_env, cfg.to_dict(), ppo.num_envs, self.env_seed, self.encoder,
+                                       self.env_factory)
+            collector = Collector(env_fn, self.net.operator, num_collectors=1, sync=False,
+                                  track_policy_version=True, **common)
+        else:
+            collector = Collector(self.env, self.net.operator, **common)
         bar = tqdm(total=cfg.total_frames, initial=self.frames, disable=not cfg.progress, unit="frames",
                    dynamic_ncols=True, file=sys.stdout)
+        start_updates = self.updates
         try:
             t0 = time.perf_counter()
             for data in collector:
@@ -823,6 +854,8 @@ class PolicyTrainer:
                 self.net.train()
                 self.window.add(data)
                 metrics = self._optimise(data)
+                if cfg.collector == "async":
+                    collector.update_policy_weights_()
                 self.scheduler_step()
                 t_total = time.perf_counter() - t0
                 frames = data.numel()
@@ -830,6 +863,10 @@ class PolicyTrainer:
                 self.updates += 1
                 metrics.update({"lr": self._lr_used, "fps": frames / t_total, "fps_collect": frames / max(t_collect, 1e-9),
                                 "episodes": float(self.window.total)})
+                if "policy_version" in data.keys():
+                    # updates between the weights that collected the batch and the ones it trained
+                    version = data.get("policy_version").float().mean().item()
+                    metrics["policy_lag"] = (self.updates - 1 - start_updates) - version
                 summary = self.window.summary()
                 metrics.update({f"episode/{k}": v for k, v in summary.items()})
                 if self.updates % cfg.log_every == 0:
@@ -851,7 +888,7 @@ class PolicyTrainer:
             self.save(final=True)
         finally:
             bar.close()
-            collector.shutdown(close_env=False)
+            collector.shutdown(close_env=cfg.collector == "async")
         return last_metrics
 
     def scheduler_step(self) -> None:
@@ -915,6 +952,182 @@ def main() -> None:
         print(json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
 
     _main()
+
+
+def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
+    """``conf/train.yaml`` with Hydra ``overrides`` (``["policy=prism", "ppo.lr=1e-4"]``), validated."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        values = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
+    return TrainConfig.from_dict(values)
+
+
+# ================================================================================== benchmarks
+def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
+    """End-to-end training frames/s on the real env: ``python -m prism_rl.bench train [options]``.
+
+    Runs ``--warmup + --updates`` PPO updates per variant with ``conf/train.yaml`` defaults (plus
+    ``--set`` overrides) and reports the median over the measured updates of: ``fps`` (collection +
+    optimisation, what a training run achieves), ``fps_collect`` (collection alone, or the wait for
+    the worker's batch with ``collector=async``).
+    """
+    import argparse
+    import tempfile
+
+    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench train", description=bench_throughput.__doc__)
+    ap.add_argument("--variants", nargs="+", default=["height", "prism"], choices=list(VARIANTS_ALL))
+    ap.add_argument("--collectors", nargs="+", default=["sync", "async"], choices=list(COLLECTORS))
+    ap.add_argument("--updates", type=int, default=5, help="measured updates")
+    ap.add_argument("--warmup", type=int, default=1, help="updates discarded first")
+    ap.add_argument("--encoder", default=None, help="encoder checkpoint for prism (default: untrained)")
+    ap.add_argument("--set", nargs="*", default=[], help="extra Hydra overrides, e.g. ppo.num_envs=64")
+    ap.add_argument("--out", default=None, help="write the results as JSON here")
+    args = ap.parse_args(argv)
+    results = []
+    for variant in args.variants:
+        for collector in args.collectors:
+            over = [f"policy={variant}", f"collector={collector}", "logger=none", "progress=false", "eval.every=0",
+                    *args.set]
+            if variant == "prism":
+                over.append(f"encoder.checkpoint={args.encoder}" if args.encoder else "encoder.untrained=true")
+            cfg = compose_config(over)
+            cfg.total_frames = (args.warmup + args.updates) * cfg.ppo.frames_per_batch
+            with tempfile.TemporaryDirectory() as run_dir:
+                train(cfg, run_dir)
+                rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+            rows = rows[args.warmup:]
+            row = {"policy": variant, "collector": collector, "num_envs": cfg.ppo.num_envs,
+                   "frames_per_update": cfg.ppo.frames_per_batch, "epochs": cfg.ppo.epochs,
+                   "minibatches": cfg.ppo.minibatches,
+                   "fps": float(np.median([r["fps"] for r in rows])),
+                   "fps_collect": float(np.median([r["fps_collect"] for r in rows])),
+                   "updates": len(rows)}
+            results.append(row)
+            print(f"policy={variant:7s} collector={collector:5s} frames/s {row['fps']:7.0f} "
+                  f"(collection {row['fps_collect']:7.0f})", flush=True)
+    out = {"command": "python -m prism_rl.bench train " + " ".join(argv or sys.argv[1:]),
+           "torch_threads": torch.get_num_threads(), "results": results}
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
+    return out
+
+
+def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
+    """Learning curves: ``python -m prism_rl.bench learning [options]``.
+
+    Trains each ``--variants`` policy for ``--frames`` frames in the ``train`` setting (``conf/train.yaml``
+    defaults plus ``--set`` overrides), evaluating every ``--eval-every`` updates on held-out seeds, then
+    evaluates the final policy on ``--final-episodes`` held-out episodes. Writes to ``--out``:
+    ``success_curve.png`` (training-window and evaluation success rate against frames),
+    ``results.json`` and ``results.md`` (final numbers and the exact command); run directories under
+    ``--runs``.
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench learning", description=bench_learning.__doc__)
+    ap.add_argument("--variants", nargs="+", default=["height", "prism"], choices=list(VARIANTS_ALL))
+    ap.add_argument("--frames", type=float, default=5e6)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--encoder", default=None, help="phase-1 encoder checkpoint (required for prism)")
+    ap.add_argument("--eval-every", type=int, default=25, help="updates between evaluations")
+    ap.add_argument("--eval-episodes", type=int, default=32)
+    ap.add_argument("--final-episodes", type=int, default=200)
+    ap.add_argument("--collector", default="async", choices=list(COLLECTORS))
+    ap.add_argument("--set", nargs="*", default=[], help="extra Hydra overrides")
+    ap.add_argument("--runs", default="outputs/policy/bench_learning")
+    ap.add_argument("--out", default="docs/learning")
+    ap.add_argument("--resume", action="store_true", help="continue killed runs")
+    args = ap.parse_args(argv)
+    if "prism" in args.variants and args.encoder is None:
+        raise SystemExit("bench learning: policy=prism needs --encoder PATH (a phase-1 encoder checkpoint)")
+    out_dir, runs_dir = Path(args.out), Path(args.runs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {}
+    curves: dict[str, tuple[list, list, list, list]] = {}
+    for variant in args.variants:
+        over = [f"policy={variant}", f"seed={args.seed}", f"collector={args.collector}", "progress=true",
+                f"eval.every={args.eval_every}", f"eval.episodes={args.eval_episodes}",
+                f"run_name={variant}_seed{args.seed}", f"resume={str(args.resume).lower()}", *args.set]
+        if variant == "prism":
+            over.append(f"encoder.checkpoint={args.encoder}")
+        cfg = compose_config(over)
+        cfg.total_frames = int(args.frames)
+        run_dir = runs_dir / cfg.run_name
+        start = time.perf_counter()
+        with PolicyTrainer(cfg, run_dir) as trainer:
+            trainer.train()
+            wall = time.perf_counter() - start
+            final = _final_evaluation(trainer, args.final_episodes)
+        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+        evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+        curves[variant] = ([r["frames"] for r in rows], [r.get("episode/success_rate", float("nan")) for r in rows],
+                           [e["frames"] for e in evals], [e["success_rate"] for e in evals])
+        results[variant] = {"frames": rows[-1]["frames"], "wall_clock_s": wall, "final_eval": final,
+                            "run_dir": str(run_dir)}
+        print(f"{variant}: final success {final['success_rate']:.3f} over {final['episodes']:.0f} episodes",
+              flush=True)
+    command = "python -m prism_rl.bench learning " + " ".join(argv if argv is not None else sys.argv[1:])
+    payload = {"command": command, "results": results}
+    (out_dir / "results.json").write_text(json.dumps(payload, indent=2) + "\n")
+    _write_learning_markdown(out_dir / "results.md", payload)
+    _plot_curves(out_dir / "success_curve.png", curves)
+    return payload
+
+
+def _final_evaluation(trainer: PolicyTrainer, episodes: int, chunk: int = 50) -> dict[str, float]:
+    """``episodes`` held-out episodes (scenario seeds ``eval.seed + 1 + i``, ``chunk`` envs at a time)."""
+    cfg = trainer.cfg
+    window = EpisodeWindow(episodes)
+    for i in range(math.ceil(episodes / chunk)):
+        n = min(chunk, episodes - i * chunk)
+        seed = cfg.eval.seed + 1 + i
+        env = build_env(cfg, n, seed, trainer.net, trainer.encoder, trainer.env_factory)
+        trainer.net.eval()
+        evaluate_policy(env, trainer.net.actor, n, cfg.eval.max_steps, seed=seed, window=window)
+        env.close()
+    out = window.summary()  # an episode still running after eval.max_steps is not counted
+    out["episodes"] = float(window.total)
+    return out
+
+
+def _write_learning_markdown(path: Path, payload: Mapping[str, Any]) -> None:
+    lines = ["# Learning benchmark", "", "```", payload["command"], "```", "",
+             "| policy | frames | wall clock (h) | success | collision (human) | collision (obstacle) | timeout |"
+             " nav time (s) | path length (m) |", "|---|---|---|---|---|---|---|---|---|"]
+    for variant, r in payload["results"].items():
+        f = r["final_eval"]
+        lines.append(
+            f"| {variant} | {r['frames']:.3g} | {r['wall_clock_s'] / 3600:.2f} | {f['success_rate']:.3f} | "
+            f"{f['collision_human_rate']:.3f} | {f['collision_obstacle_rate']:.3f} | {f['timeout_rate']:.3f} | "
+            f"{f.get('nav_time', float('nan')):.2f} | {f.get('path_length', float('nan')):.2f} |")
+    lines += ["", f"Final evaluation: {int(next(iter(payload['results'].values()))['final_eval']['episodes'])} "
+              "held-out episodes per policy, deterministic actions.", ""]
+    path.write_text("\n".join(lines))
+
+
+def _plot_curves(path: Path, curves: Mapping[str, tuple[list, list, list, list]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, (variant, (f, s, ef, es)) in enumerate(curves.items()):
+        color = f"C{i}"
+        ax.plot(np.asarray(f) / 1e6, s, color=color, alpha=0.5, label=f"{variant} (training episodes)")
+        ax.plot(np.asarray(ef) / 1e6, es, "o-", color=color, label=f"{variant} (held-out eval)")
+    ax.axhline(0.5, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("frames (millions)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -515,3 +515,28 @@ def test_hydra_rejects_unknown_policy_and_negative_lr():
         _compose(["policy=bogus"])
     with pytest.raises(ValueError, match="ppo.lr"):
         TrainConfig.from_dict(_compose(["ppo.lr=-1"]))
+
+
+@pytest.mark.slow
+def test_async_collector_trains_with_one_update_lag(tmp_path):
+    """collector=async: a worker process collects while the trainer optimises (spawns a process)."""
+    cfg = tiny_config("prism", total_frames=256, collector="async")
+    trainer = PolicyTrainer(cfg, tmp_path, fake_env_factory)
+    before = weights(trainer.net)
+    metrics = trainer.train()
+    trainer.close()
+    assert (metrics["frames"], metrics["updates"]) == (256, 4)
+    assert not all(torch.equal(before[k], v) for k, v in weights(trainer.net).items())
+    lags = [json.loads(line)["policy_lag"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert all(0.0 <= lag <= 1.0 for lag in lags), lags
+
+
+def test_final_evaluation_pools_chunks(tmp_path):
+    from prism_rl.train.policy import _final_evaluation
+
+    trainer = PolicyTrainer(tiny_config("height"), tmp_path, fake_env_factory)
+    out = _final_evaluation(trainer, episodes=5, chunk=2)
+    trainer.close()
+    assert out["episodes"] == 5.0
+    rates = sum(out[f"{name}_rate"] for name in keys.EPISODE_OUTCOMES)
+    assert rates == pytest.approx(1.0)  # exactly one outcome per episode
