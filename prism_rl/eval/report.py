@@ -10,6 +10,7 @@ Output (default ``<sweep dir>/report``):
 - ``table2.md``, ``table2.csv``, ``table2.tex``: per setting, one row per method (mean over its
   training seeds with a CI, :mod:`prism_rl.eval.stats`) and one per paired difference
   (:attr:`~prism_rl.eval.config.ReportConfig.differences`, e.g. PRISM - HEIGHT on the same episodes);
+- ``per_seed.csv``: the plain metrics of every evaluation job (one training seed, one setting);
 - ``learning_curves.png``: TensorBoard scalars (success and collision rate) vs frames, mean over
   seeds with a band, per policy variant, from the training runs of the evaluated checkpoints
   (or the run directories passed with ``--runs``).
@@ -224,6 +225,24 @@ def _csv(rows) -> str:
     return buf.getvalue()
 
 
+def _per_seed_csv(groups) -> str:
+    """One row per evaluation job: ``setting, method, seed, episodes`` and the plain metrics."""
+    import csv
+
+    from prism_rl.eval.episodes import METRICS, summarize
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["setting", "method", "seed", "episodes", *METRICS], lineterminator="\n",
+                       extrasaction="ignore")
+    w.writeheader()
+    known = _settings_order()
+    for (setting, method, seed) in sorted(groups, key=lambda k: (known.index(k[0]) if k[0] in known else 99, k)):
+        summary = summarize(groups[setting, method, seed])
+        w.writerow({"setting": setting, "method": method, "seed": seed, **summary,
+                    "episodes": int(summary["episodes"])})
+    return buf.getvalue()
+
+
 def _latex_escape(text: str) -> str:
     special = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
                "{": r"\{", "}": r"\}"}
@@ -378,7 +397,7 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
 # ================================================================================ report
 def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, config: ReportConfig | None = None,
                  run_dirs: Sequence[str | Path] = (), curves: bool = True) -> dict[str, Path]:
-    """Write Table 2 (``table2.md``, ``table2.csv``, ``table2.tex``) and, when training runs with
+    """Write Table 2 (``table2.md``, ``table2.csv``, ``table2.tex``), ``per_seed.csv`` and, when training runs with
     TensorBoard logs are found, ``learning_curves.png``. Returns the written paths by name."""
     cfg = config or ReportConfig()
     sweep_dir = Path(sweep_dir)
@@ -390,6 +409,7 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
         "markdown": atomic_write_text(out / "table2.md", _markdown(rows, caption, cfg)),
         "csv": atomic_write_text(out / "table2.csv", _csv(rows)),
         "latex": atomic_write_text(out / "table2.tex", _latex(rows, caption, cfg)),
+        "per_seed": atomic_write_text(out / "per_seed.csv", _per_seed_csv(groups)),
     }
     if curves:
         runs = find_training_runs(summaries, run_dirs)
@@ -403,3 +423,9 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
             except ValueError as err:  # runs too short to have logged an episode rate
                 print(f"[prism-report] learning curves skipped: {err}")
     return written
+
+
+if __name__ == "__main__":  # python -m prism_rl.eval.report <sweep dir> (= prism-report)
+    from prism_rl.eval.cli import report_main
+
+    report_main()

@@ -64,7 +64,11 @@ def test_table2_rows(sweep):
 
 def test_written_files(sweep, tmp_path):
     out = write_report(sweep, tmp_path / "rep", config=ReportConfig(ci=CIConfig(bootstrap=200)))
-    assert set(out) == {"markdown", "csv", "latex"}  # no training runs: no curves
+    assert set(out) == {"markdown", "csv", "latex", "per_seed"}  # no training runs: no curves
+    per_seed = out["per_seed"].read_text().splitlines()
+    assert per_seed[0].startswith("setting,method,seed,episodes,success,collision")
+    assert per_seed[1].startswith("train,height,0,10,0.6,")
+    assert len(per_seed) == 7
     md = out["markdown"].read_text()
     assert "| train | HEIGHT | 0.55 [" in md and "Δ PRISM − HEIGHT | +0.25 [" in md
     assert "Training budget: height: 1,000 frames" in md
