@@ -3,10 +3,14 @@
 Reads top to bottom like a CleanRL script, but built from TorchRL parts::
 
     CrowdNavEnv [N]  (+ PRISM transforms for policy=prism)  + InitTracker + GRU primer + RewardSum
-        -> Collector (frames_per_batch = N x rollout_steps, data [N, T], time last)
-        -> GAE.for_recurrent (critic re-run over the sequences, hidden reset at is_init)
+        -> Collector (frames_per_batch = N x rollout_steps, data [N, T], time last; the policy
+           writes action, its log-prob and the value V(s_t) in one pass of the shared trunk)
+        -> GAE with values correct for the recurrent critic (collected V(s_t); the critic runs one
+           step on the next observation and GRU state only where a bootstrap value is missing;
+           ``ppo.value_estimate=recompute`` uses GAE.for_recurrent instead, same numbers)
         -> epochs x minibatches of whole env rows [N / minibatches, T]
-        -> ClipPPOLoss (recurrent mode) -> Adam -> grad-norm clipping -> LR schedule
+        -> ClipPPOLoss (recurrent mode; one trunk pass feeds both heads) -> Adam -> grad-norm
+           clipping -> linear LR schedule
         -> TensorboardLogger, progress bar, atomic checkpoints, periodic evaluation
 
 Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
@@ -18,7 +22,7 @@ Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
 
 Programmatic use: :func:`train` (a config mapping and a run directory), :class:`PolicyTrainer`.
 
-Run directory ``<run_dir>``: ``config.yaml`` (resolved), ``checkpoints/last.pt`` (every
+Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt`` (every
 ``checkpoint_every`` updates and at the end, written atomically) and ``checkpoints/final.pt``,
 ``metrics.jsonl`` (one line per update), ``eval.jsonl`` (periodic evaluation), ``tb/`` (TensorBoard).
 
@@ -664,6 +668,8 @@ class PolicyTrainer:
             np.random.set_state(("MT19937", rng["numpy"].cpu().numpy().astype(np.uint32), int(rng["numpy_pos"]),
                                  0, 0.0))
             random.setstate((rng["python_version"], tuple(rng["python"].tolist()), None))
+            if self.device.type == "cuda" and rng.get("cuda"):
+                torch.cuda.set_rng_state_all([t.cpu() for t in rng["cuda"]])
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
             raise CheckpointError(f"refusing to load {path}: malformed entry ({err})") from err
         if self.frames >= self.cfg.total_frames:
@@ -687,6 +693,8 @@ class PolicyTrainer:
                 "numpy_pos": int(np_state[2]),
                 "python_version": int(py_state[0]),
                 "python": torch.tensor(py_state[1], dtype=torch.int64),
+                "cuda": ([t.cpu() for t in torch.cuda.get_rng_state_all()]
+                         if self.device.type == "cuda" else []),
             },
             "config": self.cfg.to_dict(),
         }

@@ -31,7 +31,6 @@ def make_td(n: int = 4, visible=(3, 0, 14, 7), seed: int = 0, batch=None) -> Ten
     """A hand-made observation: env i sees ``visible[i]`` humans (rows 0..v-1), rest padding."""
     g = torch.Generator().manual_seed(seed)
     batch = list(batch) if batch is not None else [n]
-    lead = batch[:-1]
     robot = torch.rand(*batch, 5, generator=g) * 8 - 4
     vel = torch.rand(*batch, 2, generator=g) - 0.5
     humans = torch.randn(*batch, K, 4, generator=g) * 2
@@ -59,7 +58,6 @@ def make_td(n: int = 4, visible=(3, 0, 14, 7), seed: int = 0, batch=None) -> Ten
         },
         batch_size=batch,
     )
-    del lead
     return td
 
 

@@ -540,3 +540,23 @@ def test_final_evaluation_pools_chunks(tmp_path):
     assert out["episodes"] == 5.0
     rates = sum(out[f"{name}_rate"] for name in keys.EPISODE_OUTCOMES)
     assert rates == pytest.approx(1.0)  # exactly one outcome per episode
+
+
+def test_prism_trains_from_encoder_checkpoint(tmp_path):
+    """encoder.checkpoint: a phase-1 checkpoint (prism_rl.train.encoder format) is loaded frozen."""
+    from prism_rl.models import PrismEncoder, PrismEncoderConfig
+    from prism_rl.train import encoder as enc_train
+
+    cfg_enc = PrismEncoderConfig(**TINY_ENCODER)
+    wrapped = enc_train.StandardizedEncoder(PrismEncoder(cfg_enc), torch.zeros(4), torch.full((4,), 2.0))
+    path = tmp_path / "encoder.pt"
+    torch.save({"format": enc_train.CHECKPOINT_FORMAT, "encoder_config": enc_train._plain(cfg_enc),
+                "state_dict": wrapped.state_dict(), "train_config": {}, "epoch": 1, "val_metrics": {}}, path)
+    cfg = tiny_config("prism", encoder={"checkpoint": str(path), "untrained": False})
+    trainer = PolicyTrainer(cfg, tmp_path / "run", fake_env_factory)
+    assert torch.equal(trainer.encoder.std, torch.full((4,), 2.0))
+    assert trainer.net.config.style_dim == TINY_ENCODER["D"]
+    metrics = trainer.train()
+    trainer.close()
+    assert metrics["frames"] == 64
+    assert all(not p.requires_grad for p in trainer.encoder.parameters())
