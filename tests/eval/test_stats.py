@@ -41,6 +41,7 @@ def test_bootstrap_of_a_rate_matches_binomial_interval():
 
 
 def test_one_seed_is_the_episode_bootstrap():
+    """With one seed both methods are the episode bootstrap (t needs >= 2 seeds and is not tried)."""
     x = np.random.default_rng(0).random(300)
     a = interval([[_rate(x)]], n_boot=1000, seed=3)
     b = interval([[_rate(x)]], n_boot=1000, seed=3, method="t")  # t needs >= 2 seeds: falls back
@@ -58,6 +59,7 @@ def test_seed_variation_widens_the_interval():
 
 
 def test_t_interval_known_value():
+    pytest.importorskip("scipy")
     lo, hi = t_interval([0.8, 0.85, 0.9])
     # mean 0.85, sd 0.05, t_{0.975, 2} = 4.302653
     assert lo == pytest.approx(0.85 - 4.302653 * 0.05 / math.sqrt(3), abs=1e-6)
