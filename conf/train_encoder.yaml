@@ -48,7 +48,7 @@ standardize_inputs: true
 # prism_rl.models.PrismEncoderConfig fields (T is data.history)
 encoder:
   d_model: 64
-  heads: 4
+  heads: 2               # 2 heads: 1.3-2x faster than 4 on a CPU (online inference cost, issue 3 benchmark)
   layers: 1
   D: 128
   dropout: 0.0           # 0.1 makes a CPU step ~20x slower (attention-dropout masks); the encoder is small and the data plentiful

@@ -1,12 +1,16 @@
-"""``prism-rl`` command line: ``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``.
+"""``prism-rl`` command line.
 
-``rollout`` drives ``CrowdNavEnv`` with a uniformly random policy and prints every finished
-episode's outcome and statistics, then the outcome rates.
+- ``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``: drives
+  ``CrowdNavEnv`` with a uniformly random policy and prints every finished episode's outcome and
+  statistics, then the outcome rates.
+- ``prism-rl quickstart [--out outputs/quickstart] [--smoke] ...``: the whole pipeline at small
+  scale (:mod:`prism_rl.eval.quickstart`).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections import Counter
 
 import torch
@@ -49,6 +53,11 @@ def _rollout_main(args) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["quickstart"]:
+        from prism_rl.eval.quickstart import main as quickstart_main
+
+        return quickstart_main(argv[1:])
     parser = argparse.ArgumentParser(prog="prism-rl")
     sub = parser.add_subparsers(dest="command", required=True)
     ro = sub.add_parser("rollout", help="random-policy rollout printing episode outcomes")
@@ -56,6 +65,7 @@ def main(argv: list[str] | None = None) -> None:
     ro.add_argument("--num-envs", type=int, default=4)
     ro.add_argument("--steps", type=int, default=500)
     ro.add_argument("--seed", type=int, default=0)
+    sub.add_parser("quickstart", help="the whole pipeline at small scale (see prism-rl quickstart --help)")
     args = parser.parse_args(argv)
     if args.command == "rollout":
         _rollout_main(args)

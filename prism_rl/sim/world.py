@@ -348,7 +348,8 @@ class World:
         half_view = cfg.arena_size / 2 + cfg.wall_thickness
         fov = float(np.degrees(2 * np.arctan(half_view / eye_z)))
         view = p.computeViewMatrix([ox, oy, eye_z], [ox, oy, 0.0], [0.0, 1.0, 0.0])
-        proj = p.computeProjectionMatrixFOV(fov, width / height, 0.1, 3 * eye_z)
+        # the far plane just below the floor hides the parked (absent) humans under it
+        proj = p.computeProjectionMatrixFOV(fov, width / height, 0.1, eye_z + 1.0)
         _, _, rgba, _, _ = p.getCameraImage(width, height, view, proj, renderer=p.ER_TINY_RENDERER,
                                             physicsClientId=self.client)
         return np.reshape(np.asarray(rgba, dtype=np.uint8), (height, width, 4))[..., :3].copy()
