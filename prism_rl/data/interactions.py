@@ -418,18 +418,6 @@ def split_by_episode(frames: TensorDict, fractions=(0.8, 0.1, 0.1), seed: int = 
 
 
 # ----------------------------------------------------------------------------- storage
-def _write_text_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _yaml_dump(data: dict[str, Any]) -> str:
     from omegaconf import OmegaConf
 

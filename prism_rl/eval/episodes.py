@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from prism_rl import keys
+from prism_rl.io import atomic_write_text
 
 __all__ = [
     "RECORD_FIELDS",
@@ -44,8 +45,6 @@ __all__ = [
     "summarize",
     "write_records_csv",
     "read_records_csv",
-    "atomic_write_text",
-    "atomic_write_bytes",
 ]
 
 #: Columns of ``records.csv``, in order. ``policy`` is the method label (``prism`` or
@@ -68,25 +67,7 @@ METRICS = TABLE2_METRICS + EXTRA_METRICS
 
 
 # ================================================================================ file writes
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to a temp file beside ``path``, fsync, then ``os.replace`` (never a torn file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
 
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 # ================================================================================== scenarios

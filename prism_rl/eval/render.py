@@ -21,7 +21,7 @@ import torch
 
 from prism_rl import keys
 from prism_rl.eval.config import RenderConfig
-from prism_rl.eval.episodes import atomic_write_bytes
+from prism_rl.io import atomic_write_bytes
 
 __all__ = ["RenderedEpisode", "render_episode", "gif_bytes", "write_gif", "add_gif_to_tensorboard"]
 

@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from prism_rl.eval.config import ReportConfig, check
-from prism_rl.eval.episodes import TABLE2_METRICS, atomic_write_bytes, atomic_write_text, metric_terms, read_records_csv
+from prism_rl.eval.episodes import TABLE2_METRICS, metric_terms, read_records_csv
+from prism_rl.io import atomic_write_bytes, atomic_write_text
 from prism_rl.eval.stats import Interval, interval
 
 __all__ = ["METHOD_LABELS", "METRIC_LABELS", "load_sweep", "table2_rows", "write_report", "learning_curves",

@@ -27,8 +27,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +43,7 @@ from prism_rl.data.interactions import (
     load_dataset,
 )
 from prism_rl.data.interactions import config_from_dict as data_config_from_dict
+from prism_rl.io import atomic_torch_save, atomic_write_bytes, atomic_write_json
 from prism_rl.metrics import (
     DEFAULT_PROBE_RIDGE,
     evaluation_subset,
@@ -406,28 +405,7 @@ def evaluate(
 
 # ----------------------------------------------------------------------------- checkpoints
 def _save_atomic(obj: Any, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _write_json_atomic(obj: Any, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_torch_save(path, obj)
 
 
 def _plain(obj: Any) -> Any:
@@ -603,7 +581,7 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
             "seconds": {"train": train_seconds, "total": time.perf_counter() - t_start},
             "checkpoint": CHECKPOINT_NAME,
         }
-        _write_json_atomic(summary, out_dir / "metrics.json")
+        atomic_write_json(out_dir / "metrics.json", summary)
         if writer is not None:
             for k, v in test_metrics.items():
                 writer.add_scalar(f"test/{k}", v, step)
@@ -770,18 +748,6 @@ def tsne_figure(panels: list[tuple[str, torch.Tensor, torch.Tensor]], perplexity
     return fig
 
 
-def _write_bytes_atomic(data: bytes, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_report(
     run_paths: list[str | Path], out_dir: str | Path, tsne_seed: int = 0, perplexity: float = 30.0,
     tsne_samples: int = 2000, tensorboard_dir: str | Path | None = None, figure: bool = True,
@@ -796,7 +762,7 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     written = {}
     for name, text in (("table1.md", table_markdown(table)), ("table1.csv", table_csv(table)), ("table1.tex", table_latex(table))):
-        _write_bytes_atomic(text.encode(), out / name)
+        atomic_write_bytes(out / name, text.encode())
         written[name] = out / name
     fig = None
     if figure:
@@ -809,7 +775,7 @@ def write_report(
         fig = tsne_figure(panels, perplexity=perplexity, seed=tsne_seed)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=150, bbox_inches="tight")
-        _write_bytes_atomic(buf.getvalue(), out / "tsne.png")
+        atomic_write_bytes(out / "tsne.png", buf.getvalue())
         written["tsne.png"] = out / "tsne.png"
     if tensorboard_dir is not None:
         from torch.utils.tensorboard import SummaryWriter

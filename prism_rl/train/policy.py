@@ -54,6 +54,7 @@ import numpy as np
 import torch
 
 from prism_rl import keys
+from prism_rl.io import atomic_torch_save
 from prism_rl.models.height import VARIANTS as VARIANTS_ALL
 from prism_rl.models.height import HeightActorCritic, HeightConfig
 
@@ -343,19 +344,8 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` atomically: a temp file in the same directory, fsync, ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(dict(payload), f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """Write ``payload`` atomically (:func:`prism_rl.io.atomic_torch_save`)."""
+    atomic_torch_save(path, dict(payload))
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pybullet as p
-import pytest
 
 from prism_rl.sim import World, make_config, sample_scenario, wall_boxes
 from prism_rl.sim.geometry import cast_rays, line_of_sight, point_box_distance
