@@ -238,8 +238,11 @@ class World:
         return np.where(self.crowd.present, d, np.inf).min(axis=1)
 
     def step(self, action: np.ndarray) -> dict[str, np.ndarray]:
-        """Advance every env by ``dt``; return ``reward`` ``[N]``, ``terminated``/``truncated`` ``[N]``
-        and the outcome flags ``[N]``. Rewards use the state after the action (no lag)."""
+        """Advance every env by ``dt``; return ``reward``, ``terminated`` and ``truncated``, each ``[N]``.
+
+        Rewards use the state after the action (no lag); the step's outcome flags are in
+        ``self.outcome``. Checked in HEIGHT's order: timeout, collision, goal, danger, potential.
+        """
         cfg, envs = self.cfg, np.arange(self.num_envs)
         self.prev_agents_position = self.agents_position()
         self.apply_action(action)
@@ -281,7 +284,7 @@ class World:
         for name, flag in zip(OUTCOMES, (success, collision_human, collision_obstacle, timeout)):
             self.outcome[name] = flag
         terminated = collision | success
-        return {"reward": reward, "terminated": terminated, "truncated": timeout & ~terminated}
+        return {"reward": reward, "terminated": terminated, "truncated": timeout}
 
     # ---------------------------------------------------------- observations
     def agents_position(self) -> np.ndarray:
