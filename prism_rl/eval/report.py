@@ -382,6 +382,7 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
             ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
             drawn[tag][variant] = {"seeds": len(series), "frames": float(end), "final_mean": float(mean[-1])}
         ax.set_xlabel("frames")
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1e6:g}M" if x >= 1e6 else f"{x / 1e3:g}k")
         ax.set_ylabel(tag.split("/")[-1].replace("_", " "))
         ax.set_title(tag, fontsize=9)
         ax.grid(alpha=0.3)
