@@ -17,7 +17,8 @@ import numpy as np
 import pyrvo
 
 from prism_rl.sim.config import SimConfig, lerp
-from prism_rl.sim.scenario import Scenario, point_box_distance, sample_circle_point, wall_boxes
+from prism_rl.sim.geometry import point_box_distance
+from prism_rl.sim.scenario import Scenario, sample_circle_point, wall_boxes
 
 
 def orca_parameters(cfg: SimConfig, mu) -> dict[str, np.ndarray]:
@@ -189,7 +190,7 @@ class Crowd:
         half = cfg.arena_size / 2
         clear = cfg.human_radius + cfg.human_box_clearance
         cands = np.concatenate(
-            [sample_circle_point(rng, cfg, boxes, cfg.human_tries), rng.uniform(-half, half, (cfg.human_tries, 2))]
+            [sample_circle_point(rng, cfg, cfg.human_tries), rng.uniform(-half, half, (cfg.human_tries, 2))]
         )
         ok = np.all(np.abs(cands) <= half - clear, axis=-1)
         if len(boxes):

@@ -157,7 +157,7 @@ def _place_robot(rng, cfg: SimConfig, boxes):
     return None
 
 
-def sample_circle_point(rng, cfg: SimConfig, boxes, size: int) -> np.ndarray:
+def sample_circle_point(rng, cfg: SimConfig, size: int) -> np.ndarray:
     """``[size, 2]`` circle-crossing points with uniform noise (not yet checked for freedom)."""
     angle = rng.uniform(-np.pi, np.pi, size=size)
     ring = np.stack([np.cos(angle), np.sin(angle)], axis=1) * cfg.circle_radius
