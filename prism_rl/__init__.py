@@ -5,7 +5,12 @@ Subpackages: ``sim`` (numpy/PyBullet/ORCA simulator, no torch), ``envs`` (TorchR
 Keys of the public TensorDict contract live in :mod:`prism_rl.keys`.
 """
 
+from pathlib import Path
+
 __version__ = "0.1.0"
+
+#: the Hydra config tree ``conf/`` at the repository root (an editable install reads it in place)
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 def _register_gymnasium() -> None:

@@ -10,12 +10,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+
+from prism_rl import CONF_DIR
 
 __all__ = ["CONF_DIR", "eval_main", "report_main"]
-
-#: ``conf/`` at the repository root (the Hydra config tree shared with ``prism-train``).
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
 def eval_main() -> None:

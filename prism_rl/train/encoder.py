@@ -36,6 +36,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from prism_rl import CONF_DIR
 from prism_rl.data.interactions import (
     InteractionDataConfig,
     InteractionFrames,
@@ -72,8 +73,7 @@ __all__ = [
     "write_report",
 ]
 
-#: ``conf/`` of the repository (Hydra's ``config_path``).
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
+CONFIG_DIR = CONF_DIR  # prism_rl.CONF_DIR
 CHECKPOINT_NAME = "checkpoint_best.pt"
 CHECKPOINT_FORMAT = 1
 OBJECTIVE_ROWS = ("recon_only", "reg_only", "rnc_only", "recon_reg", "rnc_reg", "recon_rnc", "full")

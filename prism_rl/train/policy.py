@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from prism_rl import keys
+from prism_rl import CONF_DIR, keys
 from prism_rl.io import atomic_torch_save
 from prism_rl.models.height import VARIANTS as VARIANTS_ALL
 from prism_rl.models.height import HeightActorCritic, HeightConfig
@@ -74,8 +74,6 @@ __all__ = [
     "main",
 ]
 
-#: ``conf/`` at the repository root (the Hydra config tree).
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 CHECKPOINT_FORMAT = "prism-rl/policy-checkpoint"
 CHECKPOINT_VERSION = 1
 LR_SCHEDULES = ("linear", "constant")
