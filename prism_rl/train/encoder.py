@@ -44,6 +44,7 @@ from prism_rl.data.interactions import (
     load_dataset,
 )
 from prism_rl.data.interactions import config_from_dict as data_config_from_dict
+from prism_rl.hparams import flatten_hparams
 from prism_rl.io import atomic_torch_save, atomic_write_bytes, atomic_write_json
 from prism_rl.metrics import (
     DEFAULT_PROBE_RIDGE,
@@ -591,27 +592,13 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
                 mu_proj = test_out["mu"][subset][:n_proj]
                 writer.add_embedding(z_proj, metadata=[f"{m:.3f}" for m in mu_proj.tolist()],
                                      global_step=step, tag="test_z")
-            hparams = _flat_hparams(_plain(cfg))
+            hparams = flatten_hparams(_plain(cfg))
             writer.add_hparams(hparams, {f"hparam/{k}": v for k, v in test_metrics.items() if math.isfinite(v)},
                                run_name="hparams")
     finally:
         if writer is not None:
             writer.close()
     return summary
-
-
-def _flat_hparams(cfg: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Flatten nested config for ``add_hparams`` (it rejects nested / list / None values)."""
-    flat: dict[str, Any] = {}
-    for k, v in cfg.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            flat.update(_flat_hparams(v, f"{name}."))
-        elif isinstance(v, (bool, int, float, str)):
-            flat[name] = v
-        else:
-            flat[name] = str(v)
-    return flat
 
 
 # ----------------------------------------------------------------------------- Table 1 report

@@ -54,6 +54,7 @@ import numpy as np
 import torch
 
 from prism_rl import CONF_DIR, keys
+from prism_rl.hparams import flatten_hparams
 from prism_rl.io import atomic_torch_save
 from prism_rl.models.height import VARIANTS as VARIANTS_ALL
 from prism_rl.models.height import HeightActorCritic, HeightConfig
@@ -320,20 +321,6 @@ class TrainConfig:
         out = asdict(self)
         out["policy"] = self.policy.to_dict()
         return out
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"a": {"b": 1}, "c": [1, 2]} -> {"a.b": 1, "c": "[1, 2]"}`` (TensorBoard hparams)."""
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, name + "."))
-        elif v is None or isinstance(v, (list, tuple)):
-            out[name] = str(v)
-        else:
-            out[name] = v
-    return out
 
 
 # ================================================================================== checkpoints
@@ -727,7 +714,7 @@ class PolicyTrainer:
 
             self.logger = _Logger(exp_name=self.cfg.run_name, log_dir=str(self.run_dir / "tb"))
             if self.updates == 0:
-                self.logger.log_hparams(_flatten(self.cfg.to_dict()))
+                self.logger.log_hparams(flatten_hparams(self.cfg.to_dict()))
 
     def _log(self, metrics: Mapping[str, float], prefix: str = "") -> None:
         if self.logger is not None:
