@@ -18,37 +18,27 @@ _EPS = 1e-12
 
 
 @numba.njit(cache=True, inline="always")
+def _slab(d, lo, hi, tmin, tmax):
+    """Clip the ray interval ``[tmin, tmax]`` to one axis' slab ``[lo, hi]`` (coordinates relative to the origin)."""
+    if abs(d) < _EPS:
+        if lo > 0.0 or hi < 0.0:
+            return 1.0, 0.0  # parallel and outside: empty interval
+        return tmin, tmax
+    t1 = lo / d
+    t2 = hi / d
+    if t1 > t2:
+        t1, t2 = t2, t1
+    return max(tmin, t1), min(tmax, t2)
+
+
+@numba.njit(cache=True, inline="always")
 def _ray_box(ox, oy, dx, dy, cx, cy, hw, hh):
     """Distance along the unit ray (ox, oy) + t (dx, dy) to the box, ``inf`` on a miss.
 
     A ray whose origin lies inside the box hits it at distance 0.
     """
-    tmin = -np.inf
-    tmax = np.inf
-    lo = cx - hw - ox
-    hi = cx + hw - ox
-    if abs(dx) < _EPS:
-        if lo > 0.0 or hi < 0.0:
-            return np.inf
-    else:
-        t1 = lo / dx
-        t2 = hi / dx
-        if t1 > t2:
-            t1, t2 = t2, t1
-        tmin = max(tmin, t1)
-        tmax = min(tmax, t2)
-    lo = cy - hh - oy
-    hi = cy + hh - oy
-    if abs(dy) < _EPS:
-        if lo > 0.0 or hi < 0.0:
-            return np.inf
-    else:
-        t1 = lo / dy
-        t2 = hi / dy
-        if t1 > t2:
-            t1, t2 = t2, t1
-        tmin = max(tmin, t1)
-        tmax = min(tmax, t2)
+    tmin, tmax = _slab(dx, cx - hw - ox, cx + hw - ox, -np.inf, np.inf)
+    tmin, tmax = _slab(dy, cy - hh - oy, cy + hh - oy, tmin, tmax)
     if tmax < tmin or tmax < 0.0:
         return np.inf
     return max(tmin, 0.0)
