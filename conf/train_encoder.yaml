@@ -44,6 +44,9 @@ data:
 # standardise [px, py, vx, vy] with the train split's mean / std inside the saved encoder
 # (StandardizedEncoder); raw metres vs m/s made stiffness several times slower to learn
 standardize_inputs: true
+# Recon MSE in raw units (metres, m/s: the paper's ||X - X_hat||^2, dominated by positions, which the
+# ADE measures) or standardized (velocities weigh as much as positions)
+recon_units: raw
 
 # prism_rl.models.PrismEncoderConfig fields (T is data.history)
 encoder:

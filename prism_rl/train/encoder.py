@@ -78,6 +78,7 @@ CONFIG_DIR = CONF_DIR  # prism_rl.CONF_DIR
 CHECKPOINT_NAME = "checkpoint_best.pt"
 CHECKPOINT_FORMAT = 1
 OBJECTIVE_ROWS = ("recon_only", "reg_only", "rnc_only", "recon_reg", "rnc_reg", "recon_rnc", "full")
+RECON_UNITS = ("raw", "standardized")
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -160,6 +161,10 @@ class EncoderTrainConfig:
         encoder: :class:`~prism_rl.models.PrismEncoderConfig` fields (``T`` comes from ``data.history``).
         standardize_inputs: wrap the encoder in :class:`StandardizedEncoder` with the train split's
             feature mean / std (False: mean 0, std 1).
+        recon_units: where the Recon MSE compares histories: ``"raw"`` (metres and m/s, the paper's
+            ``||X - X_hat||^2``; positions dominate, which is what the ADE measures) or
+            ``"standardized"`` (every feature scaled to unit variance, so velocities weigh as much as
+            positions).
         objective: :class:`ObjectiveConfig` (a Table 1 row).
     """
 
@@ -175,6 +180,7 @@ class EncoderTrainConfig:
     overwrite_data: bool = False
     encoder: dict[str, Any] = field(default_factory=dict)
     standardize_inputs: bool = True
+    recon_units: str = "raw"
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
@@ -186,6 +192,8 @@ class EncoderTrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if self.recon_units not in RECON_UNITS:
+            raise ValueError(f"recon_units={self.recon_units!r}; allowed: {', '.join(RECON_UNITS)}")
         if self.schedule.name not in ("cosine", "linear", "constant"):
             raise ValueError(f"schedule.name={self.schedule.name!r}; allowed: cosine, linear, constant")
         if not 0.0 <= self.schedule.min_lr_ratio <= 1.0:
@@ -326,13 +334,14 @@ def make_scheduler(optimizer: torch.optim.Optimizer, cfg: ScheduleConfig, total_
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDict) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDict,
+                  recon_units: str = "raw") -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """Encode every agent of every frame of ``batch`` once, score its targets.
 
     Returns ``(total, terms, outputs)`` with ``outputs``: ``z`` ``[B, D]``, ``mu`` ``[B]``,
     ``history`` ``[B, T, 4]`` of the ``B`` targets, and ``recon`` ``[B, T, 4]`` (input units,
-    detached) / ``mu_hat`` ``[B]`` where the head ran. The Recon term is the MSE of standardised
-    histories.
+    detached) / ``mu_hat`` ``[B]`` where the head ran. The Recon term is the MSE of the histories
+    in ``recon_units`` (``"raw"``: metres and m/s; ``"standardized"``: unit-variance features).
     """
     history = batch["history"]
     target = batch["target"]
@@ -342,11 +351,13 @@ def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDi
     recon_std = target_std = None
     recon_in = loss.head_input(z, "recon")
     if recon_in is not None:
-        # the loss compares standardised histories (positions and velocities weigh alike);
-        # ``recon`` is reported in metres / m/s for the ADE
         recon_std = encoder.reconstruct_standardized(recon_in)
-        target_std = encoder.standardize(out["history"])
-        out["recon"] = recon_std.detach() * encoder.std + encoder.mean
+        recon_raw = recon_std * encoder.std + encoder.mean
+        out["recon"] = recon_raw.detach()  # metres / m/s, for the ADE
+        if recon_units == "raw":
+            recon_std, target_std = recon_raw, out["history"]
+        else:
+            target_std = encoder.standardize(out["history"])
     reg_in = loss.head_input(z, "reg")
     if reg_in is not None:
         out["mu_hat"] = encoder.regress(reg_in)
@@ -355,7 +366,8 @@ def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDi
 
 
 @torch.no_grad()
-def embed(encoder, loss: PrismLoss, data: InteractionFrames, batch_frames: int, device: torch.device) -> dict[str, torch.Tensor]:
+def embed(encoder, loss: PrismLoss, data: InteractionFrames, batch_frames: int, device: torch.device,
+          recon_units: str = "raw") -> dict[str, torch.Tensor]:
     """Eval-mode outputs for every target of ``data`` in stored order, plus the mean of every loss
     term over minibatches of ``batch_frames`` (weighted by their target counts)."""
     was_training = encoder.training
@@ -366,7 +378,7 @@ def embed(encoder, loss: PrismLoss, data: InteractionFrames, batch_frames: int, 
     try:
         for batch in data.batches(batch_frames, shuffle=False):
             batch = batch.to(device)
-            _, terms, out = forward_batch(encoder, loss, batch)
+            _, terms, out = forward_batch(encoder, loss, batch, recon_units)
             b = out["z"].shape[0]
             count += b
             for k, v in terms.items():
@@ -387,7 +399,7 @@ def evaluate(
     """Metrics of one split: mean loss terms (``loss/<term>``), stiffness MAE of the regression
     head, reconstruction ADE (m), manifold rank on the fixed subset, and with ``probe_train``
     (``z``/``mu`` of train targets) the linear-probe MAE. Returns ``(metrics, outputs)``."""
-    out = embed(encoder, loss, split, loss_batch_frames, device)
+    out = embed(encoder, loss, split, loss_batch_frames, device, cfg.recon_units)
     metrics: dict[str, float] = {f"loss/{k}": v for k, v in out.pop("loss").items()}
     n = out["z"].shape[0]
     if "mu_hat" in out:
@@ -515,7 +527,7 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
                 if int(batch["target"].sum()) < 2:
                     bar.update(1)
                     continue
-                total, terms, _ = forward_batch(encoder, loss, batch)
+                total, terms, _ = forward_batch(encoder, loss, batch, cfg.recon_units)
                 optimizer.zero_grad(set_to_none=True)
                 total.backward()
                 if cfg.optim.grad_clip is not None:
@@ -560,7 +572,7 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
         # --- test the best checkpoint
         best = load_checkpoint(ckpt_path, map_location=device)
         encoder.load_state_dict(best["state_dict"])
-        train_out = embed(encoder, loss, data["train"], cfg.eval.batch_frames, device)
+        train_out = embed(encoder, loss, data["train"], cfg.eval.batch_frames, device, cfg.recon_units)
         probe_train = _subset_targets(train_out, cfg.eval.probe_train_max, cfg.eval.subset_seed)
         test_metrics, test_out = evaluate(
             encoder, loss, data["test"], cfg, device, cfg.batch_frames, probe_train=probe_train

@@ -170,6 +170,31 @@ def test_config_errors_name_the_field(tmp_path: Path) -> None:
         config_from_dict({"encoder": {"T": 10}})
     with pytest.raises(TypeError, match="unknown data option"):
         config_from_dict({"data": {"samples": 3}})
+    with pytest.raises(ValueError, match="recon_units='metres'; allowed: raw, standardized"):
+        config_from_dict({"recon_units": "metres"})
+
+
+@pytest.mark.parametrize("units", ["raw", "standardized"])
+def test_recon_term_compares_histories_in_the_chosen_units(units: str) -> None:
+    from prism_rl.models import PrismEncoder
+    from prism_rl.objectives import PrismLoss, PrismLossConfig
+    from prism_rl.train.encoder import StandardizedEncoder, forward_batch
+
+    torch.manual_seed(0)
+    batch = synthetic_frames(8)
+    mean, std = torch.tensor([1.0, -2.0, 0.5, 0.0]), torch.tensor([3.0, 2.0, 0.5, 0.25])
+    enc = StandardizedEncoder(PrismEncoder(T=T, **TINY_ENCODER), mean, std).eval()
+    loss = PrismLoss(PrismLossConfig(use_rnc=False, use_reg=False))
+    with torch.no_grad():
+        _, terms, out = forward_batch(enc, loss, batch, units)
+    target = batch["history"][batch["target"]]
+    recon = enc.reconstruct(out["z"])  # metres / m/s
+    torch.testing.assert_close(out["recon"], recon)
+    if units == "raw":  # the paper's ||X - X_hat||^2 in metres and m/s
+        expected = ((recon - target) ** 2).mean()
+    else:
+        expected = (((recon - target) / std) ** 2).mean()
+    torch.testing.assert_close(terms["recon"], expected)
 
 
 def test_scheduler_warmup_then_cosine_to_floor() -> None:
