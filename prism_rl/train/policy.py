@@ -45,7 +45,7 @@ import random
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -1039,16 +1039,14 @@ def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
         cfg = compose_config(over)
         cfg.total_frames = int(args.frames)
         run_dir = runs_dir / cfg.run_name
-        start = time.perf_counter()
         with PolicyTrainer(cfg, run_dir) as trainer:
             trainer.train()
-            wall = time.perf_counter() - start
             final = _final_evaluation(trainer, args.final_episodes)
         rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
         evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
         curves[variant] = ([r["frames"] for r in rows], [r.get("episode/success_rate", float("nan")) for r in rows],
                            [e["frames"] for e in evals], [e["success_rate"] for e in evals])
-        results[variant] = {"frames": rows[-1]["frames"], "wall_clock_s": wall, "final_eval": final,
+        results[variant] = {"frames": rows[-1]["frames"], "train_seconds": training_seconds(rows), "final_eval": final,
                             "run_dir": str(run_dir)}
         print(f"{variant}: final success {final['success_rate']:.3f} over {final['episodes']:.0f} episodes",
               flush=True)
@@ -1058,6 +1056,18 @@ def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
     _write_learning_markdown(out_dir / "results.md", payload)
     _plot_curves(out_dir / "success_curve.png", curves)
     return payload
+
+
+def training_seconds(rows: Sequence[Mapping[str, Any]]) -> float:
+    """Seconds of collection + optimisation in a run, from its ``metrics.jsonl`` rows (each row's
+    ``fps`` is that update's frames over its collect + optimise time), so resumed runs add up."""
+    total, previous = 0.0, 0
+    for row in rows:
+        frames = row["frames"] - previous
+        previous = row["frames"]
+        if row.get("fps"):
+            total += frames / row["fps"]
+    return total
 
 
 def _final_evaluation(trainer: PolicyTrainer, episodes: int, chunk: int = 50) -> dict[str, float]:
@@ -1078,16 +1088,18 @@ def _final_evaluation(trainer: PolicyTrainer, episodes: int, chunk: int = 50) ->
 
 def _write_learning_markdown(path: Path, payload: Mapping[str, Any]) -> None:
     lines = ["# Learning benchmark", "", "```", payload["command"], "```", "",
-             "| policy | frames | wall clock (h) | success | collision (human) | collision (obstacle) | timeout |"
+             "| policy | frames | training time (h) | success | collision (human) | collision (obstacle) | timeout |"
              " nav time (s) | path length (m) |", "|---|---|---|---|---|---|---|---|---|"]
     for variant, r in payload["results"].items():
         f = r["final_eval"]
         lines.append(
-            f"| {variant} | {r['frames']:.3g} | {r['wall_clock_s'] / 3600:.2f} | {f['success_rate']:.3f} | "
+            f"| {variant} | {r['frames']:.3g} | {r['train_seconds'] / 3600:.2f} | {f['success_rate']:.3f} | "
             f"{f['collision_human_rate']:.3f} | {f['collision_obstacle_rate']:.3f} | {f['timeout_rate']:.3f} | "
             f"{f.get('nav_time', float('nan')):.2f} | {f.get('path_length', float('nan')):.2f} |")
     lines += ["", f"Final evaluation: {int(next(iter(payload['results'].values()))['final_eval']['episodes'])} "
-              "held-out episodes per policy, deterministic actions.", ""]
+              "held-out episodes per policy, deterministic actions. Training time: collection and "
+              "optimisation summed over the run's updates (resumed sessions included; periodic "
+              "evaluations excluded).", ""]
     path.write_text("\n".join(lines))
 
 

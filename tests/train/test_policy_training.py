@@ -560,3 +560,12 @@ def test_prism_trains_from_encoder_checkpoint(tmp_path):
     trainer.close()
     assert metrics["frames"] == 64
     assert all(not p.requires_grad for p in trainer.encoder.parameters())
+
+
+def test_training_seconds_sums_updates_across_resumes():
+    from prism_rl.train.policy import training_seconds
+
+    # two updates of 2048 frames at 1024 and 512 frames/s, then a resumed session's update at 2048
+    rows = [{"frames": 2048, "fps": 1024.0}, {"frames": 4096, "fps": 512.0}, {"frames": 6144, "fps": 2048.0}]
+    assert training_seconds(rows) == pytest.approx(2.0 + 4.0 + 1.0)
+    assert training_seconds([]) == 0.0
