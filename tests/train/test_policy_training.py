@@ -569,3 +569,45 @@ def test_training_seconds_sums_updates_across_resumes():
     rows = [{"frames": 2048, "fps": 1024.0}, {"frames": 4096, "fps": 512.0}, {"frames": 6144, "fps": 2048.0}]
     assert training_seconds(rows) == pytest.approx(2.0 + 4.0 + 1.0)
     assert training_seconds([]) == 0.0
+
+
+def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
+
+    from prism_rl.eval.publish import publish, slim_checkpoint
+
+    run = tmp_path / "runs" / "height_seed0"
+    train(tiny_config("height", total_frames=128), run, env_factory=fake_env_factory)
+    slim = slim_checkpoint(run / "checkpoints" / "final.pt", tmp_path / "slim.pt")
+    payload = load_checkpoint(slim)
+    assert "optimizer" not in payload and "rng" not in payload
+    net, _ = load_policy(slim)
+    full = load_checkpoint(run / "checkpoints" / "final.pt")
+    assert all(torch.equal(net.state_dict()[k], v) for k, v in full["model"].items())
+    assert slim.stat().st_size < (run / "checkpoints" / "final.pt").stat().st_size
+
+    # a hand-made evaluation job: two policies, two episodes each
+    from prism_rl.eval.episodes import RECORD_FIELDS, write_records_csv
+
+    sweep = tmp_path / "sweep"
+    for policy in ("height", "prism"):
+        job = sweep / f"{policy}_none_train_seed0"
+        rows = []
+        for ep, outcome in enumerate(("success", "collision_human")):
+            row = {name: 0 for name in RECORD_FIELDS}
+            row.update(setting="train", policy=policy, seed=0, eval_seed=7, episode=ep, scenario_seed=ep,
+                       num_humans=5, num_boxes=8, outcome=outcome, nav_time=10.0, path_length=5.0,
+                       min_human_distance=0.5, intrusion_ratio=0.1)
+            row[outcome] = 1
+            rows.append(row)
+        write_records_csv(job / "records.csv", rows)
+        (job / "tb").mkdir()  # not published
+    out = tmp_path / "published"
+    written = publish(sweep, out, runs=[run])
+    assert (out / "eval" / "height_none_train_seed0" / "records.csv").is_file()
+    assert not (out / "eval" / "height_none_train_seed0" / "tb").exists()
+    assert (out / "checkpoints" / "height_seed0.pt").is_file() and "markdown" in written
+    assert "| train |" in (out / "table2.md").read_text()
+    with pytest.raises(FileNotFoundError, match="no records.csv"):
+        publish(tmp_path / "runs", out)
+    with pytest.raises(FileNotFoundError, match="has no checkpoints/final.pt"):
+        publish(sweep, out, runs=[tmp_path])
