@@ -25,7 +25,6 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-
 from prism_rl.io import atomic_torch_save
 
 __all__ = ["EVAL_KEEP", "publish", "slim_checkpoint"]

@@ -348,20 +348,20 @@ def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDi
     z_all = encoder(history, batch["history_mask"])  # [M, A, D]
     z = z_all[target]  # [B, D]
     out = {"z": z, "mu": batch["stiffness"][target], "history": history[target]}
-    recon_std = target_std = None
+    recon_cmp = target_cmp = None  # what the Recon term compares, in recon_units
     recon_in = loss.head_input(z, "recon")
     if recon_in is not None:
         recon_std = encoder.reconstruct_standardized(recon_in)
         recon_raw = recon_std * encoder.std + encoder.mean
         out["recon"] = recon_raw.detach()  # metres / m/s, for the ADE
         if recon_units == "raw":
-            recon_std, target_std = recon_raw, out["history"]
+            recon_cmp, target_cmp = recon_raw, out["history"]
         else:
-            target_std = encoder.standardize(out["history"])
+            recon_cmp, target_cmp = recon_std, encoder.standardize(out["history"])
     reg_in = loss.head_input(z, "reg")
     if reg_in is not None:
         out["mu_hat"] = encoder.regress(reg_in)
-    total, terms = loss(z, out["mu"], target=target_std, recon=recon_std, mu_hat=out.get("mu_hat"))
+    total, terms = loss(z, out["mu"], target=target_cmp, recon=recon_cmp, mu_hat=out.get("mu_hat"))
     return total, terms, out
 
 
