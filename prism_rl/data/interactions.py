@@ -604,9 +604,9 @@ def main() -> None:
     import hydra
     from omegaconf import DictConfig, OmegaConf
 
-    from prism_rl.train.encoder import CONFIG_DIR
+    from prism_rl import CONF_DIR
 
-    @hydra.main(config_path=str(CONFIG_DIR), config_name="train_encoder", version_base="1.3")
+    @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
     def _run(cfg: DictConfig) -> None:
         data = OmegaConf.to_container(cfg.data, resolve=True)
         overwrite = bool(data.pop("overwrite", False))

@@ -25,22 +25,17 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from prism_rl.io import atomic_torch_save
-
 __all__ = ["EVAL_KEEP", "publish", "slim_checkpoint"]
 
 #: the files of an evaluation job that the report reads
 EVAL_KEEP = ("records.csv", "summary.json")
-#: the checkpoint entries evaluation reads (the rest resumes training)
-_POLICY_ENTRIES = ("format", "version", "signature", "model", "config", "counters")
 
 
 def slim_checkpoint(src: str | Path, dst: str | Path) -> Path:
-    """Copy a policy checkpoint without its training-only state (optimiser, scheduler, RNGs)."""
-    from prism_rl.train.policy import load_checkpoint
+    """Copy a policy checkpoint without its training-only state (:func:`~prism_rl.train.policy.slim_payload`)."""
+    from prism_rl.train.policy import load_checkpoint, save_checkpoint, slim_payload
 
-    payload = load_checkpoint(src)  # validates (weights_only=True, format, version, entries)
-    atomic_torch_save(dst, {k: payload[k] for k in _POLICY_ENTRIES if k in payload})
+    save_checkpoint(dst, slim_payload(load_checkpoint(src)))  # load_checkpoint validates
     return Path(dst)
 
 
@@ -49,22 +44,31 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
     """Copy the sweep's records, slim checkpoints and the encoder to ``out_dir``; write the report.
 
     ``runs``: training run directories (each with ``checkpoints/final.pt``, ``config.json`` and
-    ``tb/``). Returns the written paths by name.
+    ``tb/``). Every input is checked (checkpoints loaded) before anything is written. Returns the
+    written paths by name.
     """
-    from prism_rl.eval.report import write_report
+    from prism_rl.eval.report import record_files, write_report
+    from prism_rl.train.encoder import load_checkpoint as load_encoder_checkpoint
+    from prism_rl.train.policy import load_checkpoint, save_checkpoint, slim_payload
 
     sweep_dir, out = Path(sweep_dir), Path(out_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"publish: sweep_dir {sweep_dir} is not a directory")
-    jobs = sorted(p.parent for p in sweep_dir.rglob("records.csv") if "report" not in p.parts)
+    jobs = [p.parent for p in record_files(sweep_dir)]
     if not jobs:
         raise FileNotFoundError(f"publish: no records.csv under {sweep_dir} (run prism-eval first)")
     run_dirs = [Path(r) for r in runs]
+    payloads = {}
     for run in run_dirs:
-        if not (run / "checkpoints" / "final.pt").is_file():
+        final = run / "checkpoints" / "final.pt"
+        if not final.is_file():
             raise FileNotFoundError(f"publish: {run} has no checkpoints/final.pt (unfinished run?)")
-    if encoder is not None and not Path(encoder).is_file():
-        raise FileNotFoundError(f"publish: encoder checkpoint {encoder} not found")
+        payloads[run.name] = slim_payload(load_checkpoint(final))
+    if encoder is not None:
+        if not Path(encoder).is_file():
+            raise FileNotFoundError(f"publish: encoder checkpoint {encoder} not found")
+        load_encoder_checkpoint(encoder)  # refuse anything that is not a phase-1 checkpoint
+
     written: dict[str, Path] = {}
     for job in jobs:
         dest = out / "eval" / job.relative_to(sweep_dir)
@@ -73,13 +77,9 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
             if (job / name).is_file():
                 shutil.copy2(job / name, dest / name)
     written["eval"] = out / "eval"
-    for run in run_dirs:
-        written[f"checkpoint:{run.name}"] = slim_checkpoint(run / "checkpoints" / "final.pt",
-                                                            out / "checkpoints" / f"{run.name}.pt")
+    for name, payload in payloads.items():
+        written[f"checkpoint:{name}"] = save_checkpoint(out / "checkpoints" / f"{name}.pt", payload)
     if encoder is not None:
-        from prism_rl.train.encoder import load_checkpoint as load_encoder_checkpoint
-
-        load_encoder_checkpoint(encoder)  # refuse anything that is not a phase-1 checkpoint
         (out / "checkpoints").mkdir(parents=True, exist_ok=True)
         shutil.copy2(encoder, out / "checkpoints" / "encoder.pt")
         written["encoder"] = out / "checkpoints" / "encoder.pt"

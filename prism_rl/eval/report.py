@@ -72,6 +72,11 @@ def _method_label(method: str) -> str:
 
 
 # ============================================================================== loading
+def record_files(sweep_dir: Path) -> list[Path]:
+    """Every job's ``records.csv`` under ``sweep_dir``, sorted, skipping report output folders."""
+    return sorted(p for p in sweep_dir.rglob("records.csv") if "report" not in p.relative_to(sweep_dir).parts[:-1])
+
+
 def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[dict]], list[dict]]:
     """Records grouped by ``(setting, policy, seed)`` and the jobs' ``summary.json`` contents.
 
@@ -82,7 +87,7 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"sweep directory {sweep_dir} does not exist")
-    files = sorted(p for p in sweep_dir.rglob("records.csv") if "report" not in p.relative_to(sweep_dir).parts[:-1])
+    files = record_files(sweep_dir)
     if not files:
         raise FileNotFoundError(f"no records.csv under {sweep_dir}: run prism-eval with hydra.sweep.dir there first")
     groups: dict[tuple[str, str, int], list[dict]] = {}

@@ -57,7 +57,6 @@ from prism_rl.metrics import (
 from prism_rl.objectives import TERMS, PrismLoss, PrismLossConfig
 
 __all__ = [
-    "CONFIG_DIR",
     "EncoderTrainConfig",
     "EvalConfig",
     "LogConfig",
@@ -74,7 +73,6 @@ __all__ = [
     "write_report",
 ]
 
-CONFIG_DIR = CONF_DIR  # prism_rl.CONF_DIR
 CHECKPOINT_NAME = "checkpoint_best.pt"
 CHECKPOINT_FORMAT = 1
 OBJECTIVE_ROWS = ("recon_only", "reg_only", "rnc_only", "recon_reg", "rnc_reg", "recon_rnc", "full")
@@ -817,7 +815,7 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig, OmegaConf
 
-    @hydra.main(config_path=str(CONFIG_DIR), config_name="train_encoder", version_base="1.3")
+    @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
     def _run(conf: DictConfig) -> float:
         values = OmegaConf.to_container(conf, resolve=True)
         values["out_dir"] = HydraConfig.get().runtime.output_dir

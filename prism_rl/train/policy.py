@@ -70,6 +70,7 @@ __all__ = [
     "train",
     "save_checkpoint",
     "load_checkpoint",
+    "slim_payload",
     "load_policy",
     "evaluate_policy",
     "main",
@@ -328,9 +329,13 @@ class CheckpointError(RuntimeError):
     """A checkpoint that cannot be read safely or does not fit this run."""
 
 
-def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
-    """Write ``payload`` atomically (:func:`prism_rl.io.atomic_torch_save`)."""
-    atomic_torch_save(path, dict(payload))
+def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> Path:
+    """Write ``payload`` atomically (:func:`prism_rl.io.atomic_torch_save`); returns the path."""
+    return atomic_torch_save(path, dict(payload))
+
+
+#: the entries :func:`load_checkpoint` requires: what evaluation reads (the rest resumes training)
+POLICY_ENTRIES = ("signature", "model", "config", "counters")
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -348,10 +353,16 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if payload.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"refusing to load {path}: checkpoint version {payload.get('version')!r}, "
                               f"this code reads version {CHECKPOINT_VERSION}")
-    for name in ("signature", "model", "config", "counters"):
+    for name in POLICY_ENTRIES:
         if name not in payload:
             raise CheckpointError(f"refusing to load {path}: entry {name!r} missing")
     return payload
+
+
+def slim_payload(payload: Mapping[str, Any]) -> dict[str, Any]:
+    """A loaded checkpoint without its training-only state (optimiser, scheduler, RNGs, episode
+    window): what evaluation reads, about a third of the size; :func:`load_checkpoint` accepts it."""
+    return {k: payload[k] for k in ("format", "version", *POLICY_ENTRIES)}
 
 
 def _check_signature(saved: Mapping[str, Any], current: Mapping[str, Any], path: Path) -> None:

@@ -12,10 +12,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from prism_rl import CONF_DIR
 from prism_rl.data import InteractionFrames, save_dataset, split_by_episode
 from prism_rl.train.encoder import (
     CHECKPOINT_NAME,
-    CONFIG_DIR,
     OBJECTIVE_ROWS,
     EncoderTrainConfig,
     ObjectiveConfig,
@@ -83,7 +83,7 @@ def tiny_config(tmp_path: Path, row: str = "full", **kw) -> EncoderTrainConfig:
 def _row(name: str) -> dict:
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "objective" / f"{name}.yaml"))
+    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "objective" / f"{name}.yaml"))
 
 
 def test_train_writes_checkpoint_metrics_and_tensorboard(tmp_path: Path) -> None:
@@ -149,7 +149,7 @@ def test_each_table1_row_composes(row: str) -> None:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         conf = compose(config_name="train_encoder", overrides=[f"objective={row}"])
     values = OmegaConf.to_container(conf, resolve=True)
     cfg = config_from_dict(values)
@@ -222,7 +222,7 @@ def test_hydra_entry_point_trains_from_disk(tmp_path: Path) -> None:
         "eval.rank_subset=40", "eval.batch_frames=16", "log.projector_samples=0", "objective=recon_rnc",
         *[f"encoder.{k}={v}" for k, v in TINY_ENCODER.items()], f"hydra.run.dir={tmp_path / 'run'}",
     ]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         conf = compose(config_name="train_encoder", overrides=[o for o in overrides if not o.startswith("hydra.")])
     data_values = OmegaConf.to_container(conf.data, resolve=True)
     data_values.pop("build_if_missing")

@@ -572,7 +572,6 @@ def test_training_seconds_sums_updates_across_resumes():
 
 
 def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
-
     from prism_rl.eval.publish import publish, slim_checkpoint
 
     run = tmp_path / "runs" / "height_seed0"
