@@ -333,7 +333,7 @@ def make_scheduler(optimizer: torch.optim.Optimizer, cfg: ScheduleConfig, total_
 
 
 def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDict,
-                  recon_units: str = "raw") -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+                  recon_units: str) -> tuple[torch.Tensor, dict[str, torch.Tensor], dict[str, torch.Tensor]]:
     """Encode every agent of every frame of ``batch`` once, score its targets.
 
     Returns ``(total, terms, outputs)`` with ``outputs``: ``z`` ``[B, D]``, ``mu`` ``[B]``,
@@ -365,7 +365,7 @@ def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDi
 
 @torch.no_grad()
 def embed(encoder, loss: PrismLoss, data: InteractionFrames, batch_frames: int, device: torch.device,
-          recon_units: str = "raw") -> dict[str, torch.Tensor]:
+          recon_units: str) -> dict[str, torch.Tensor]:
     """Eval-mode outputs for every target of ``data`` in stored order, plus the mean of every loss
     term over minibatches of ``batch_frames`` (weighted by their target counts)."""
     was_training = encoder.training
