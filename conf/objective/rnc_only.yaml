@@ -6,7 +6,7 @@ label: RnC Only
 use_recon: false
 use_rnc: true
 use_reg: false
-recon_weight: 1.0
+recon_weight: 5.0      # on the MSE in metres / m/s (mean over T x 4); paper 1.0 on its unstated scale (docs/table1)
 rnc_weight: 1.0
 reg_weight: 0.1
 temperature: 2.0

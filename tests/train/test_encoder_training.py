@@ -158,7 +158,8 @@ def test_each_table1_row_composes(row: str) -> None:
     expected = {"full": {"recon", "rnc", "reg"}}.get(row, set(row.replace("_only", "").split("_")))
     assert enabled == expected
     loss_cfg = cfg.objective.loss_config()
-    assert (loss_cfg.recon_weight, loss_cfg.rnc_weight, loss_cfg.reg_weight, loss_cfg.temperature) == (1.0, 1.0, 0.1, 2.0)
+    # lambda_Recon 5 on the MSE in metres (docs/table1: the paper's 1.0 is on an unstated scale)
+    assert (loss_cfg.recon_weight, loss_cfg.rnc_weight, loss_cfg.reg_weight, loss_cfg.temperature) == (5.0, 1.0, 0.1, 2.0)
 
 
 def test_config_errors_name_the_field(tmp_path: Path) -> None:
