@@ -7,6 +7,16 @@ defaults:
   - objective: full
   - _self_
 
+# weights shared by every Table 1 row (prism_rl.objectives.PrismLossConfig); a row (conf/objective/)
+# only switches terms on or off. Override as objective.recon_weight=...
+objective:
+  recon_weight: 5.0       # on the Recon MSE in metres / m/s (mean over T x 4); the paper's 1.0 is on a scale it does not state (docs/table1)
+  rnc_weight: 1.0
+  reg_weight: 0.1
+  temperature: 2.0        # RnC tau
+  probe_disabled_heads: true
+  probe_weight: 1.0
+
 seed: 0
 device: cpu
 num_threads: null

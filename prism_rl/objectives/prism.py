@@ -39,8 +39,8 @@ class PrismLossConfig:
         use_recon: include the reconstruction MSE in the objective.
         use_rnc: include Rank-N-Contrast.
         use_reg: include the stiffness-regression MSE.
-        recon_weight: lambda_Recon (paper 1.0; the Table 1 configs ``conf/objective/`` use 5.0 on
-            this MSE in metres and m/s: the paper does not state its Recon's scale, see docs/table1).
+        recon_weight: lambda_Recon (paper 1.0; ``conf/train_encoder.yaml`` uses 5.0 for every Table 1
+            row, on this MSE in metres and m/s: the paper does not state its Recon's scale, see docs/table1).
         rnc_weight: lambda_RnC (paper 1.0).
         reg_weight: lambda_Reg (paper 0.1).
         temperature: RnC temperature tau (paper 2.0).

@@ -1,7 +1,7 @@
 """``prism-train-encoder``: phase 1 of PRISM, the encoder trained with Recon / RnC / Reg (Hydra).
 
-Reads ``conf/train_encoder.yaml`` (plus one ``conf/objective/*.yaml``: a row of the paper's
-Table 1), loads (or, with ``data.build_if_missing=true``, builds) the interaction dataset, trains
+Reads ``conf/train_encoder.yaml`` (plus one ``conf/objective/*.yaml``: the terms one row of the paper's
+Table 1 uses), loads (or, with ``data.build_if_missing=true``, builds) the interaction dataset, trains
 :class:`~prism_rl.models.PrismEncoder` and writes into the Hydra run directory:
 
 - ``tb/``: TensorBoard: every loss term per step, validation metrics per epoch, the test

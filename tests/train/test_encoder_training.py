@@ -81,9 +81,12 @@ def tiny_config(tmp_path: Path, row: str = "full", **kw) -> EncoderTrainConfig:
 
 
 def _row(name: str) -> dict:
+    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "objective" / f"{name}.yaml"))
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        conf = compose(config_name="train_encoder", overrides=[f"objective={name}"])
+    return OmegaConf.to_container(conf.objective, resolve=True)
 
 
 def test_train_writes_checkpoint_metrics_and_tensorboard(tmp_path: Path) -> None:
