@@ -25,18 +25,10 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["EVAL_KEEP", "publish", "slim_checkpoint"]
+__all__ = ["EVAL_KEEP", "publish"]
 
 #: the files of an evaluation job that the report reads
 EVAL_KEEP = ("records.csv", "summary.json")
-
-
-def slim_checkpoint(src: str | Path, dst: str | Path) -> Path:
-    """Copy a policy checkpoint without its training-only state (:func:`~prism_rl.train.policy.slim_payload`)."""
-    from prism_rl.train.policy import load_checkpoint, save_checkpoint, slim_payload
-
-    save_checkpoint(dst, slim_payload(load_checkpoint(src)))  # load_checkpoint validates
-    return Path(dst)
 
 
 def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Path] = (),

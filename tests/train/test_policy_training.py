@@ -572,11 +572,12 @@ def test_training_seconds_sums_updates_across_resumes():
 
 
 def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
-    from prism_rl.eval.publish import publish, slim_checkpoint
+    from prism_rl.eval.publish import publish
+    from prism_rl.train.policy import save_checkpoint, slim_payload
 
     run = tmp_path / "runs" / "height_seed0"
     train(tiny_config("height", total_frames=128), run, env_factory=fake_env_factory)
-    slim = slim_checkpoint(run / "checkpoints" / "final.pt", tmp_path / "slim.pt")
+    slim = save_checkpoint(tmp_path / "slim.pt", slim_payload(load_checkpoint(run / "checkpoints" / "final.pt")))
     payload = load_checkpoint(slim)
     assert "optimizer" not in payload and "rng" not in payload
     net, _ = load_policy(slim)
