@@ -4,9 +4,12 @@ Prints
 
 (a) env steps/s (env-steps summed over the batch) of ``CrowdNavEnv(num_envs=N)`` with the three
     transforms and an untrained :class:`~prism_rl.models.PrismEncoder`, next to the bare env in the
-    same run. The two envs are stepped in alternating blocks (random actions, auto-reset as a
-    collector does) so that load from other processes hits both alike; the timed steps start
-    after ``warmup`` steps (the encoder first runs once ``T`` frames exist);
+    same run, and the same transforms around a zero-cost encoder (it returns ``z = 0`` at once:
+    what the transforms' own bookkeeping costs). The envs are stepped in alternating blocks
+    (random actions, auto-reset as a collector does) so that load from other processes hits all
+    alike; the timed steps start after ``warmup`` steps (the encoder first runs once ``T`` frames
+    exist). It also reports the encoder's calls inside the transformed env (targets/s there) and
+    how the per-step time splits between the encoder and the rest;
 (b) encoder inference throughput in targets/s (eval mode, ``torch.no_grad``, one batched call over
     all envs) on the histories the env produced (targets = agents present in the window; padding
     slots are skipped by the encoder) and on a full crowd (every slot present).
@@ -20,8 +23,42 @@ import os
 import time
 
 import torch
+from torch import nn
 
 __all__ = ["main"]
+
+
+class _ZeroCostEncoder(nn.Module):
+    """Returns ``z = 0`` ``[*, A, out_dim]`` without computing anything (the PrismEncoder call
+    signature, ``targets`` included, so :class:`StyleEncoder` does the same bookkeeping)."""
+
+    def __init__(self, out_dim: int):
+        super().__init__()
+        self.out_dim = out_dim
+
+    def forward(self, history, mask, targets=None):
+        return history.new_zeros(*history.shape[:-2], self.out_dim)
+
+
+class _TimedEncoder(nn.Module):
+    """Runs ``encoder`` and adds up its calls, targets and seconds while ``timing`` is True."""
+
+    def __init__(self, encoder: nn.Module):
+        super().__init__()
+        self.encoder = encoder
+        self.out_dim = encoder.out_dim
+        self.timing = False
+        self.calls = self.targets = 0
+        self.seconds = 0.0
+
+    def forward(self, history, mask, targets=None):
+        start = time.perf_counter()
+        z = self.encoder(history, mask, targets=targets)
+        if self.timing:
+            self.calls += 1
+            self.targets += int(targets.sum()) if targets is not None else int(mask.any(-1).sum())
+            self.seconds += time.perf_counter() - start
+        return z
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -52,14 +89,14 @@ def _encoder(args):
     return PrismEncoder(**overrides).eval()
 
 
-def _time_env_steps(bare, transformed, warmup: int, steps: int, block: int):
-    """Seconds spent stepping each env for ``steps`` timed steps (alternating blocks), and the
-    transformed env's last tensordict."""
-    tds = [env.reset() for env in (bare, transformed)]
-    spent = [0.0, 0.0]
+def _time_env_steps(envs, warmup: int, steps: int, block: int, on_timing=None):
+    """Seconds spent stepping each of ``envs`` for ``steps`` timed steps (alternating blocks),
+    and each env's last tensordict. ``on_timing()`` is called when the timed steps start."""
+    tds = [env.reset() for env in envs]
+    spent = [0.0] * len(envs)
 
     def advance(i, n, timed):
-        env, td = (bare, transformed)[i], tds[i]
+        env, td = envs[i], tds[i]
         start = time.perf_counter()
         for _ in range(n):
             td = td.set("action", env.action_spec.rand())
@@ -68,15 +105,17 @@ def _time_env_steps(bare, transformed, warmup: int, steps: int, block: int):
             spent[i] += time.perf_counter() - start
         tds[i] = td
 
-    for i in (0, 1):
+    for i in range(len(envs)):
         advance(i, warmup, timed=False)
+    if on_timing is not None:
+        on_timing()
     done = 0
     while done < steps:
         n = min(block, steps - done)
-        for i in (0, 1):
+        for i in range(len(envs)):
             advance(i, n, timed=True)
         done += n
-    return spent[0], spent[1], tds[1]
+    return spent, tds
 
 
 def _time_encoder(encoder, history, mask, repeats: int, targets) -> float:
@@ -108,23 +147,40 @@ def main(argv: list[str] | None = None) -> None:
         from prism_rl.envs import CrowdNavEnv
         from prism_rl.transforms import prism_transforms
 
-        bare = CrowdNavEnv(num_envs=n, setting=args.setting, seed=args.seed)
-        transformed = TransformedEnv(CrowdNavEnv(num_envs=n, setting=args.setting, seed=args.seed),
-                                     prism_transforms(encoder, encoder_dtype=dtype))
+        def make(encoder_module=None):
+            env = CrowdNavEnv(num_envs=n, setting=args.setting, seed=args.seed)
+            if encoder_module is None:
+                return env
+            return TransformedEnv(env, prism_transforms(encoder_module))
+
+        # cast here (not through encoder_dtype, which runs a private copy) so the timer sees the calls
+        timed = _TimedEncoder(encoder if dtype == torch.float32 else copy.deepcopy(encoder).to(dtype))
+        envs = [make(), make(timed), make(_ZeroCostEncoder(encoder.out_dim))]
         try:
-            t_bare, t_prism, last = _time_env_steps(bare, transformed, args.warmup, args.steps, args.block)
+            spent, tds = _time_env_steps(envs, args.warmup, args.steps, args.block,
+                                         on_timing=lambda: setattr(timed, "timing", True))
         finally:
-            bare.close()
-            transformed.close()
+            for env in envs:
+                env.close()
         from prism_rl.keys import PRISM_HISTORY, PRISM_HISTORY_MASK
 
-        history, mask = last[PRISM_HISTORY], last[PRISM_HISTORY_MASK]
-        sps_bare, sps_prism = n * args.steps / t_bare, n * args.steps / t_prism
+        history, mask = tds[1][PRISM_HISTORY], tds[1][PRISM_HISTORY_MASK]
+        ms = [1e3 * t / args.steps for t in spent]
+        sps = [n * args.steps / t for t in spent]
         print(f"(a) CrowdNavEnv(num_envs={n}, setting={args.setting!r}), {args.steps} timed steps "
               f"after {args.warmup} warm-up steps, encoder in {args.encoder_dtype}")
-        print(f"    bare env:                 {sps_bare:10.0f} env steps/s ({1e3 * t_bare / args.steps:.1f} ms/step)")
-        print(f"    + PRISM transforms:       {sps_prism:10.0f} env steps/s ({1e3 * t_prism / args.steps:.1f} ms/step)")
-        print(f"    ratio transformed / bare: {sps_prism / sps_bare:10.1%}  (bar: >= 70%)")
+        print(f"    bare env:                          {sps[0]:7.0f} env steps/s ({ms[0]:.1f} ms/step)")
+        print(f"    + PRISM transforms:                {sps[1]:7.0f} env steps/s ({ms[1]:.1f} ms/step)"
+              f"  ratio {sps[1] / sps[0]:6.1%}  (bar: >= 70%)")
+        print(f"    + transforms, zero-cost encoder:   {sps[2]:7.0f} env steps/s ({ms[2]:.1f} ms/step)"
+              f"  ratio {sps[2] / sps[0]:6.1%}  (the transforms' bookkeeping alone)")
+        enc_ms = 1e3 * timed.seconds / args.steps
+        rate = timed.targets / timed.seconds if timed.seconds else float("nan")
+        print(f"    encoder inside the env: {timed.calls} calls, {timed.targets} targets "
+              f"({timed.targets / args.steps:.1f} per step): {rate:.0f} targets/s, {enc_ms:.2f} ms/step")
+        budget = ms[0] / 0.7 - ms[0]
+        print(f"    per step: transforms {ms[1] - ms[0]:.2f} ms = encoder {enc_ms:.2f} + the rest "
+              f"{ms[1] - ms[0] - enc_ms:.2f}; the bar allows {budget:.2f} ms")
     if history is None:
         a = 15
         history = torch.randn(n, a, cfg.T, 4)
