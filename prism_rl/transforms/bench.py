@@ -76,7 +76,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--heads", type=int, default=None)
     p.add_argument("--layers", type=int, default=None)
     p.add_argument("--encoder-dtype", choices=("float32", "bfloat16"), default="float32",
-                   help="StyleEncoder's encoder_dtype in part (a) (default float32)")
+                   help="the encoder's dtype in part (a), as StyleEncoder(encoder_dtype=...) runs it (default float32)")
     p.add_argument("--skip-env", action="store_true", help="only the encoder part, synthetic input")
     return p
 
