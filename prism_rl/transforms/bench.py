@@ -27,6 +27,10 @@ from torch import nn
 
 __all__ = ["main"]
 
+#: the issue's bars on the 2-core development machine
+RATIO_BAR = 0.70  # transformed env steps/s over the bare env's
+ENCODER_BAR = 10_000  # targets/s in one batched call
+
 
 class _ZeroCostEncoder(nn.Module):
     """Returns ``z = 0`` ``[*, A, out_dim]`` without computing anything (the PrismEncoder call
@@ -56,7 +60,7 @@ class _TimedEncoder(nn.Module):
         z = self.encoder(history, mask, targets=targets)
         if self.timing:
             self.calls += 1
-            self.targets += int(targets.sum()) if targets is not None else int(mask.any(-1).sum())
+            self.targets += int(targets.sum())  # StyleEncoder passes targets to this signature
             self.seconds += time.perf_counter() - start
         return z
 
@@ -76,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--heads", type=int, default=None)
     p.add_argument("--layers", type=int, default=None)
     p.add_argument("--encoder-dtype", choices=("float32", "bfloat16"), default="float32",
-                   help="the encoder's dtype in part (a), as StyleEncoder(encoder_dtype=...) runs it (default float32)")
+                   help="StyleEncoder's encoder_dtype in part (a) (default float32)")
     p.add_argument("--skip-env", action="store_true", help="only the encoder part, synthetic input")
     return p
 
@@ -151,11 +155,10 @@ def main(argv: list[str] | None = None) -> None:
             env = CrowdNavEnv(num_envs=n, setting=args.setting, seed=args.seed)
             if encoder_module is None:
                 return env
-            return TransformedEnv(env, prism_transforms(encoder_module))
+            return TransformedEnv(env, prism_transforms(encoder_module, encoder_dtype=dtype))
 
-        # cast here (not through encoder_dtype, which runs a private copy) so the timer sees the calls
-        timed = _TimedEncoder(encoder if dtype == torch.float32 else copy.deepcopy(encoder).to(dtype))
-        envs = [make(), make(timed), make(_ZeroCostEncoder(encoder.out_dim))]
+        envs = [make(), make(_TimedEncoder(encoder)), make(_ZeroCostEncoder(encoder.out_dim))]
+        timed = envs[1].transform[1].encoder  # StyleEncoder's private copy, cast to dtype, runs
         try:
             spent, tds = _time_env_steps(envs, args.warmup, args.steps, args.block,
                                          on_timing=lambda: setattr(timed, "timing", True))
@@ -171,16 +174,16 @@ def main(argv: list[str] | None = None) -> None:
               f"after {args.warmup} warm-up steps, encoder in {args.encoder_dtype}")
         print(f"    bare env:                          {sps[0]:7.0f} env steps/s ({ms[0]:.1f} ms/step)")
         print(f"    + PRISM transforms:                {sps[1]:7.0f} env steps/s ({ms[1]:.1f} ms/step)"
-              f"  ratio {sps[1] / sps[0]:6.1%}  (bar: >= 70%)")
+              f"  ratio {sps[1] / sps[0]:6.1%}  (bar: >= {RATIO_BAR:.0%})")
         print(f"    + transforms, zero-cost encoder:   {sps[2]:7.0f} env steps/s ({ms[2]:.1f} ms/step)"
               f"  ratio {sps[2] / sps[0]:6.1%}  (the transforms' bookkeeping alone)")
         enc_ms = 1e3 * timed.seconds / args.steps
         rate = timed.targets / timed.seconds if timed.seconds else float("nan")
         print(f"    encoder inside the env: {timed.calls} calls, {timed.targets} targets "
               f"({timed.targets / args.steps:.1f} per step): {rate:.0f} targets/s, {enc_ms:.2f} ms/step")
-        budget = ms[0] / 0.7 - ms[0]
-        print(f"    per step: transforms {ms[1] - ms[0]:.2f} ms = encoder {enc_ms:.2f} + the rest "
-              f"{ms[1] - ms[0] - enc_ms:.2f}; the bar allows {budget:.2f} ms")
+        spent_ms, budget = ms[1] - ms[0], ms[0] / RATIO_BAR - ms[0]
+        print(f"    per step: transforms {spent_ms:.2f} ms = encoder {enc_ms:.2f} + the rest "
+              f"{spent_ms - enc_ms:.2f}; the bar allows {budget:.2f} ms")
     if history is None:
         a = 15
         history = torch.randn(n, a, cfg.T, 4)
@@ -199,6 +202,6 @@ def main(argv: list[str] | None = None) -> None:
     for name, enc in (("float32", encoder), ("bfloat16", copy.deepcopy(encoder).to(torch.bfloat16))):
         t_env = _time_encoder(enc, history, mask, args.encoder_repeats, robot_free)
         t_full = _time_encoder(enc, noise, full_mask, args.encoder_repeats, None)
-        print(f"    {name:8s}: {1e3 * t_env:6.1f} ms = {targets / t_env:7.0f} targets/s (bar: >= 10,000); "
+        print(f"    {name:8s}: {1e3 * t_env:6.1f} ms = {targets / t_env:7.0f} targets/s (bar: >= {ENCODER_BAR:,}); "
               f"full crowd ({n * a} slots present, all targets): {1e3 * t_full:6.1f} ms = "
               f"{n * a / t_full:7.0f} targets/s")
