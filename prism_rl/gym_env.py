@@ -2,8 +2,16 @@
 
 ``import prism_rl`` registers the id (or use ``gymnasium.make("prism_rl:prism_rl/CrowdNav-v0")``).
 Observations are a ``Dict`` with the policy keys of :mod:`prism_rl.keys` (``robot``,
-``robot_velocity``, ``humans``, ``human_mask``, ``human_slot``, ``lidar``); ground truth
-(``agents_*``) and the episode statistics are in ``info``.
+``robot_velocity``, ``humans``, ``human_mask``, ``human_slot``, ``lidar``). ``info`` holds the
+episode statistics (:data:`prism_rl.keys.EPISODE_STATS`: running values, final when the episode
+ends), and with ``privileged_info=True`` also the per-agent ground truth ``agents_position``,
+``agents_velocity``, ``agents_valid``, ``agents_id`` and ``agents_stiffness``, each ``[A, ...]``.
+
+Every ``info`` value is finite or a documented sentinel, so two seeded runs compare equal
+(gymnasium's ``check_env`` passes): ``min_human_distance`` is ``inf`` while no human has been
+present (CrowdNavEnv: NaN), ``agents_stiffness`` is -1 for the robot and padding slots
+(CrowdNavEnv: NaN), ``agents_id`` -1 for padding. A seeded ``reset`` restarts the episode count
+the ids derive from, so it reproduces them as well as the scenario.
 """
 
 from __future__ import annotations
@@ -14,7 +22,12 @@ from gymnasium import spaces
 
 from prism_rl.sim import Scenario, World, make_config, sample_scenario
 
+from prism_rl import keys
+
 _POLICY_KEYS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar")
+_PRIVILEGED_KEYS = ("agents_position", "agents_velocity", "agents_valid", "agents_id", "agents_stiffness")
+#: the value of ``agents_stiffness`` in the robot's and the padding slots
+NO_STIFFNESS = -1.0
 
 
 class CrowdNavGymEnv(gymnasium.Env):
@@ -24,17 +37,34 @@ class CrowdNavGymEnv(gymnasium.Env):
         setting: a name of :data:`prism_rl.sim.SETTINGS`.
         scenarios: optional list of :class:`~prism_rl.sim.Scenario` replayed in order.
         render_mode: ``"rgb_array"`` for top-down PyBullet images, or None.
+        privileged_info: also put the per-agent ground truth (positions, velocities, ids, true
+            stiffness mu) in ``info``; off by default, since a policy must not read it.
         **overrides: :class:`~prism_rl.sim.SimConfig` fields.
+
+    Scenarios are drawn from ``self.np_random`` (gymnasium's generator: ``reset(seed=s)`` makes
+    the following episodes reproducible); ``reset(options={"scenario": sc})`` plays one given
+    :class:`~prism_rl.sim.Scenario`.
+
+    Examples:
+        >>> import gymnasium, prism_rl
+        >>> env = gymnasium.make("prism_rl/CrowdNav-v0", setting="less_crowded")
+        >>> obs, info = env.reset(seed=0)
+        >>> obs["humans"].shape, sorted(info) == sorted(prism_rl.keys.EPISODE_STATS)
+        ((14, 4), True)
+        >>> env.close()
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, setting: str = "train", scenarios: list[Scenario] | None = None,
-                 render_mode: str | None = None, **overrides):
+                 render_mode: str | None = None, privileged_info: bool = False, **overrides):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}; allowed: None, 'rgb_array'")
+        if not isinstance(privileged_info, bool):
+            raise ValueError(f"privileged_info={privileged_info!r} must be True or False")
         self.config = make_config(setting, **overrides)
         self.render_mode = render_mode
+        self.privileged_info = privileged_info
         self.scenarios = list(scenarios) if scenarios else None
         self._cursor = 0
         self.world = World(self.config, 1)
@@ -52,28 +82,29 @@ class CrowdNavGymEnv(gymnasium.Env):
             self.action_space = spaces.Discrete(9)
         else:
             self.action_space = spaces.Box(np.float32([-cfg.v_max, -cfg.w_max]), np.float32([cfg.v_max, cfg.w_max]))
-        self._rng = np.random.default_rng()
 
     def _split(self):
         obs = self.world.observe()
-        policy = {}
-        for name in _POLICY_KEYS:
-            value = obs[name][0]
-            space = self.observation_space[name]
-            policy[name] = value.astype(space.dtype)
-        info = {name: value[0] for name, value in obs.items() if name not in _POLICY_KEYS}
+        policy = {name: obs[name][0].astype(self.observation_space[name].dtype) for name in _POLICY_KEYS}
+        info = {name: obs[name][0] for name in keys.EPISODE_STATS}
+        if np.isnan(info["min_human_distance"]):
+            info["min_human_distance"] = np.float64(np.inf)
+        if self.privileged_info:
+            info.update({name: obs[name][0] for name in _PRIVILEGED_KEYS})
+            info["agents_stiffness"] = np.nan_to_num(info["agents_stiffness"], nan=NO_STIFFNESS)
         return policy, info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            self.world.restart_episode_count()
+            self._cursor = 0
         scenario = (options or {}).get("scenario")
         if scenario is None and self.scenarios:
             scenario = self.scenarios[self._cursor % len(self.scenarios)]
             self._cursor += 1
         if scenario is None:
-            scenario = sample_scenario(self._rng, self.config)
+            scenario = sample_scenario(self.np_random, self.config)
         self.world.reset([0], [scenario])
         return self._split()
 

@@ -20,7 +20,8 @@ Ground truth for PRISM (per agent slot, robot in slot 0):
 
 - ``AGENTS_POSITION`` ``[N, A, 2]`` arena frame; ``AGENTS_VELOCITY`` ``[N, A, 2]`` finite differences
   of consecutive positions (zero at reset); ``AGENTS_VALID`` ``[N, A]`` bool;
-  ``AGENTS_ID`` ``[N, A]`` int64, stable within an episode, new for every episode, -1 for padding.
+  ``AGENTS_ID`` ``[N, A]`` int64, stable within an episode, new for every episode, -1 for padding
+  (episodes are counted from the last seeding, so a re-seeded env replays the same ids).
 - ``AGENTS_STIFFNESS`` ``[N, A]`` float: privileged mu (NaN for the robot and padding).
 
 Episode statistics ``("episode", name)`` ``[N, 1]`` (running values; final when ``done``):

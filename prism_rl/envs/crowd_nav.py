@@ -130,11 +130,13 @@ class CrowdNavEnv(EnvBase):
 
     # ------------------------------------------------------------------- seed
     def _set_seed(self, seed: int | None) -> None:
-        """Give env ``i`` its own scenario generator, spawned from ``seed``."""
+        """Give env ``i`` its own scenario generator, spawned from ``seed``; restart the replay
+        cursor and the episode count agent ids derive from (a re-seeded env replays its ids too)."""
         self._seed = seed
         children = np.random.SeedSequence(seed).spawn(self.num_envs)
         self._rngs = [np.random.default_rng(c) for c in children]
         self._scenario_cursor = 0
+        self.world.restart_episode_count()
 
     def _next_scenario(self, i: int) -> Scenario:
         """The next scenario for env ``i``: the replay list in order (a global cursor), else env ``i``'s sampler.

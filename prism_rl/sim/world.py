@@ -59,7 +59,7 @@ class World:
         self.robot_w = np.zeros(n)
         self.robot_goal = np.zeros((n, 2))
         self.step_count = np.zeros(n, dtype=np.int64)
-        self.episode_index = np.zeros(n, dtype=np.int64)  # episodes started per env
+        self.episode_index = np.zeros(n, dtype=np.int64)  # episodes started per env (agent ids derive from it)
         self.prev_agents_position = np.zeros((n, k + 1, 2))
         self.path_length = np.zeros(n)
         self.min_human_distance = np.full(n, np.inf)
@@ -161,6 +161,14 @@ class World:
         return out
 
     # ------------------------------------------------------------------ reset
+    def restart_episode_count(self) -> None:
+        """Count episodes from zero again, so the next episodes get the agent ids the first ones got.
+
+        Agent ids (``observe()["agents_id"]``) are unique per (env, episode) counted since the world
+        was built or last restarted; the envs call this on seeding, so a re-seeded env replays its ids.
+        """
+        self.episode_index[:] = 0
+
     def reset(self, env_ids, scenarios: list[Scenario]) -> None:
         """Start a new episode in each env of ``env_ids`` from the matching scenario."""
         cfg, k = self.cfg, self.cfg.max_humans

@@ -1,12 +1,10 @@
 """CrowdNavEnv: specs, determinism, partial resets, collision causes, replay, rewards, bad input."""
 
-import gymnasium
 import numpy as np
 import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-import prism_rl  # noqa: F401  (registers the gymnasium id)
 from prism_rl import keys
 from prism_rl.envs import CrowdNavEnv, make_env
 from prism_rl.sim import SETTINGS, Scenario
@@ -75,6 +73,19 @@ def test_same_seed_same_actions_bit_identical():
         assert torch.equal(x, y), key
     c = _rollout(12)
     assert not torch.equal(a[keys.AGENTS_POSITION], c[keys.AGENTS_POSITION])
+
+
+def test_reseeding_replays_scenarios_and_agent_ids():
+    env = CrowdNavEnv(num_envs=2, seed=3)
+    first = [env.reset() for _ in range(3)]
+    env.set_seed(3)
+    again = [env.reset() for _ in range(3)]
+    for a, b in zip(first, again):
+        assert torch.equal(a[keys.AGENTS_ID], b[keys.AGENTS_ID])
+        assert torch.equal(a[keys.AGENTS_POSITION], b[keys.AGENTS_POSITION])
+    ids = [td[keys.AGENTS_ID][:, 0].tolist() for td in first]  # the robot's id: one per (env, episode)
+    assert len({i for row in ids for i in row}) == 6, ids
+    env.close()
 
 
 def test_pybullet_rebuild_keeps_the_episode():
@@ -295,23 +306,6 @@ def test_wrong_action_shape_raises():
     with pytest.raises(ValueError, match=r"action indices must lie in \[0, 9\)"):
         env.step(td.clone().set("action", torch.tensor([0, 9])))
     env.close()
-
-
-def test_gymnasium_make():
-    env = gymnasium.make("prism_rl/CrowdNav-v0", setting="less_crowded")
-    obs, info = env.reset(seed=0)
-    assert env.observation_space.contains(obs)
-    total = 0.0
-    for _ in range(5):
-        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        total += reward
-        assert env.observation_space.contains(obs)
-    assert "agents_position" in info and "success" in info
-    obs2, _ = env.reset(seed=0)
-    env2 = gymnasium.make("prism_rl/CrowdNav-v0", setting="less_crowded")
-    obs3, _ = env2.reset(seed=0)
-    np.testing.assert_array_equal(obs2["robot"], obs3["robot"])
-    env.close(), env2.close()
 
 
 def test_tiled_arenas_never_see_each_other():
