@@ -1,4 +1,4 @@
-# prism-train: PPO for the HEIGHT / PRISM / oracle navigation policy (prism_rl.train.policy.TrainConfig).
+# prism-train: PPO for the HEIGHT / PRISM / oracle navigation policy (prism_rl.train.config.TrainConfig).
 #   prism-train policy=height                      # geometry-only baseline
 #   prism-train policy=prism encoder.checkpoint=PATH
 #   prism-train policy=oracle ppo=height_paper total_frames=200000000   # HEIGHT's budget: 2e8 frames
@@ -45,4 +45,5 @@ hydra:
     dir: outputs/policy_multirun
     subdir: ${run_name}
   job:
+    name: policy   # Hydra job name (policy.log, launcher jobs), as before the trainer became train/ppo.py
     chdir: false

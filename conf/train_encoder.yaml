@@ -1,5 +1,5 @@
 # prism-train-encoder: phase 1 of PRISM (paper sections 3.2 and 4.3, Table 1).
-# Schema: prism_rl.train.encoder.EncoderTrainConfig (every field documented there).
+# Schema: prism_rl.train.encoder_config.EncoderTrainConfig (every field documented there).
 # One row:       prism-train-encoder objective=rnc_reg seed=1
 # Table 1:       prism-train-encoder -m objective=full,recon_only,reg_only,rnc_only,recon_reg,rnc_reg,recon_rnc seed=0,1,2
 # Dataset only:  prism-build-interactions            (reads the data: section below)

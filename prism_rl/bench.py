@@ -13,8 +13,8 @@ import sys
 BENCHMARKS = {
     "env": "prism_rl.envs.bench:main",
     "transforms": "prism_rl.transforms.bench:main",
-    "train": "prism_rl.train.policy:bench_throughput",
-    "learning": "prism_rl.train.policy:bench_learning",
+    "train": "prism_rl.train.bench:bench_throughput",
+    "learning": "prism_rl.train.bench:bench_learning",
 }
 
 

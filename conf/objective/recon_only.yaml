@@ -1,4 +1,4 @@
-# Table 1 row "Recon Only" (prism_rl.train.encoder.ObjectiveConfig).
+# Table 1 row "Recon Only" (prism_rl.train.encoder_config.ObjectiveConfig).
 # Terms switched off still get a probe head trained on stop-gradient z, so every row reports a
 # stiffness MAE and a reconstruction ADE without that head shaping z. Weights: train_encoder.yaml (objective:).
 name: recon_only

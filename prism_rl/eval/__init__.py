@@ -1,11 +1,14 @@
-"""Evaluation of prism-rl policies (paper section 4.2, Table 2) with confidence intervals.
+"""Evaluation of prism-rl policies (paper section 4.2, Table 2) with confidence intervals, and the
+paper's reports.
 
 - :mod:`prism_rl.eval.episodes`: fixed evaluation scenarios, batched episodes, per-episode records,
   the Table 2 metric definitions (:func:`~prism_rl.eval.episodes.metric_terms`), CSV files;
 - :mod:`prism_rl.eval.policies`: trained checkpoints and reference policies as :class:`PolicyBundle`;
 - :mod:`prism_rl.eval.ablations`: closed-loop ablations of PRISM's z / alpha inputs (transforms);
 - :mod:`prism_rl.eval.stats`: CIs across training seeds with an episode bootstrap, paired differences;
-- :mod:`prism_rl.eval.evaluate`: one ``prism-eval`` job; :mod:`prism_rl.eval.report`: ``prism-report``;
+- :mod:`prism_rl.eval.evaluate`: one ``prism-eval`` job (entry point :mod:`prism_rl.eval.cli`);
+- :mod:`prism_rl.eval.report`: ``prism-report`` (Table 2, learning curves); :mod:`prism_rl.eval.table1`:
+  ``prism-encoder-report`` (Table 1 and the t-SNE figure of phase 1); :mod:`prism_rl.eval.publish`;
 - :mod:`prism_rl.eval.render`: top-down episode GIFs, also into TensorBoard.
 """
 

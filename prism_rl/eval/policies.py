@@ -1,4 +1,4 @@
-"""Policies to evaluate: trained checkpoints (through an adapter over ``prism_rl.train.policy``)
+"""Policies to evaluate: trained checkpoints (through an adapter over ``prism_rl.train``)
 and two checkpoint-free references (uniform random, a scripted goal seeker).
 
 Everything evaluated is described by a :class:`PolicyBundle`: the module that writes ``"action"``
@@ -151,7 +151,7 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
                            encoder_checkpoint: str | None = None) -> PolicyBundle:
     """Rebuild a ``prism-train`` checkpoint's actor and its env for evaluation.
 
-    Adapter over :mod:`prism_rl.train.policy` (``load_policy``, ``TrainConfig``, ``build_env``): the
+    Adapter over :mod:`prism_rl.train` (``load_policy``, ``TrainConfig``, ``build_env``): the
     network comes from the checkpoint's signature config and weights (``torch.load(weights_only=True)``
     there), the env from the checkpoint's training config with ``env`` replaced by
     :func:`merge_env_config` and the base env built over the evaluation scenarios. For ``prism``
@@ -161,11 +161,13 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
 
     Raises:
         ValueError: the checkpoint's variant is not a checkpoint variant, or the encoder differs.
-        prism_rl.train.policy.CheckpointError: the file is not a loadable policy checkpoint.
+        prism_rl.train.checkpoint.CheckpointError: the file is not a loadable policy checkpoint.
     """
-    from prism_rl.train import policy as tp
+    from prism_rl.train.checkpoint import encoder_signature, load_policy, load_policy_checkpoint
+    from prism_rl.train.config import TrainConfig
+    from prism_rl.train.rollout import build_env, load_frozen_encoder
 
-    payload = tp.load_checkpoint(path, "cpu")
+    payload = load_policy_checkpoint(path, "cpu")
     signature = payload["signature"]
     variant = signature.get("variant")
     if variant not in CHECKPOINT_VARIANTS:
@@ -175,12 +177,12 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
     config.update(env=env_cfg, device=device, resume=False, logger="none", progress=False)
     if encoder_checkpoint is not None:
         config["encoder"] = {**dict(config.get("encoder") or {}), "checkpoint": str(encoder_checkpoint)}
-    cfg = tp.TrainConfig.from_dict(config)
+    cfg = TrainConfig.from_dict(config)
 
     probe = _crowd_env_factory(env_cfg, "cpu", eval_seed)(1, None)
     action_spec = probe.action_spec_unbatched
     probe.close()
-    net, _ = tp.load_policy(path, map_location="cpu", action_spec=action_spec)
+    net, _ = load_policy(path, map_location="cpu", action_spec=action_spec)
     net = net.to(device).eval()
 
     encoder = None
@@ -188,11 +190,11 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
         rng_state = torch.get_rng_state()
         try:
             torch.manual_seed(cfg.seed)  # an untrained encoder is drawn right after this in the trainer
-            encoder = tp._load_encoder(cfg.encoder, device)
+            encoder = load_frozen_encoder(cfg.encoder, device)
         finally:
             torch.set_rng_state(rng_state)
         saved = signature.get("encoder")
-        current = tp._encoder_signature(encoder)
+        current = encoder_signature(encoder)
         if saved is not None and saved.get("sha256") != current.get("sha256"):
             raise ValueError(
                 f"checkpoint {path} was trained with encoder weights sha256 {saved.get('sha256')[:12]}..., "
@@ -205,7 +207,7 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
         def factory(n, seed, dev, env_mapping):
             return base_factory(n, scenarios)
 
-        return tp.build_env(cfg, num_envs, eval_seed, net, encoder, factory)
+        return build_env(cfg, num_envs, eval_seed, net, encoder, factory)
 
     counters = payload.get("counters", {})
     info = {"checkpoint": str(path), "frames": int(counters.get("frames", 0)),

@@ -13,7 +13,7 @@ writes to ``--out``:
 - ``table2.{md,csv,tex}``, ``per_seed.csv`` and ``learning_curves.png`` (from the runs' TensorBoard
   logs) via :func:`prism_rl.eval.report.write_report`;
 - ``checkpoints/<run name>.pt``: each run's ``final.pt`` without optimiser, scheduler and RNG state
-  (what evaluation needs, a third of the size; :func:`prism_rl.train.policy.load_checkpoint` reads
+  (what evaluation needs, a third of the size; :func:`prism_rl.train.checkpoint.load_policy_checkpoint` reads
   it) and ``checkpoints/encoder.pt``, the frozen phase-1 encoder of the ``prism`` runs
   (``prism-eval ... checkpoint=<out>/checkpoints/prism_seed0.pt encoder_checkpoint=<out>/checkpoints/encoder.pt``).
 """
@@ -40,8 +40,7 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
     written paths by name.
     """
     from prism_rl.eval.report import record_files, write_report
-    from prism_rl.train.encoder import load_checkpoint as load_encoder_checkpoint
-    from prism_rl.train.policy import load_checkpoint, save_checkpoint, slim_payload
+    from prism_rl.train.checkpoint import load_encoder_checkpoint, load_policy_checkpoint, save_checkpoint, slim_payload
 
     sweep_dir, out = Path(sweep_dir), Path(out_dir)
     if not sweep_dir.is_dir():
@@ -55,7 +54,7 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
         final = run / "checkpoints" / "final.pt"
         if not final.is_file():
             raise FileNotFoundError(f"publish: {run} has no checkpoints/final.pt (unfinished run?)")
-        payloads[run.name] = slim_payload(load_checkpoint(final))
+        payloads[run.name] = slim_payload(load_policy_checkpoint(final))
     if encoder is not None:
         if not Path(encoder).is_file():
             raise FileNotFoundError(f"publish: encoder checkpoint {encoder} not found")

@@ -6,7 +6,7 @@ evaluation on all five settings (with a video per job) -> Table 2 and learning c
 config overrides, so the quickstart does exactly what the documented commands do::
 
     python -m prism_rl.train.encoder objective=full data.build_if_missing=true ...   (prism-train-encoder)
-    python -m prism_rl.train.policy -m policy=height,prism encoder.checkpoint=... (prism-train)
+    python -m prism_rl.train.ppo -m policy=height,prism encoder.checkpoint=...    (prism-train)
     python -m prism_rl.eval.cli -m variant=height,prism env=<5 settings> render=true  (prism-eval)
     prism-report <out>/eval --runs <out>/policy
 
@@ -85,7 +85,7 @@ def stage_commands(cfg: QuickstartConfig) -> list[tuple[str, list[str]]]:
             f"data.num_samples={cfg.dataset_samples}", f"encoder.d_model={cfg.encoder_d_model}",
             f"hydra.run.dir={encoder_dir}"]),
         ("policies (height, prism)", [
-            py, "-m", "prism_rl.train.policy", "-m", "policy=height,prism", f"seed={cfg.seed}",
+            py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"seed={cfg.seed}",
             f"total_frames={cfg.policy_frames}", f"ppo.num_envs={cfg.policy_envs}", f"ppo.rollout_steps={cfg.policy_rollout}",
             f"encoder.checkpoint={encoder_ckpt}", "progress=false", f"hydra.sweep.dir={policy_dir}"]),
         ("evaluation (5 settings, videos)", [

@@ -1,5 +1,9 @@
 """``prism-report <sweep dir>``: Table 2 with confidence intervals, paired differences, learning curves.
 
+::
+
+    prism-report outputs/eval/table2 [--out DIR] [--runs DIR ...] [--ci-method t] [--bootstrap 4000]
+
 Input: a directory holding ``prism-eval`` job directories (found recursively by their
 ``records.csv``; each may have a ``summary.json`` beside it). Records are grouped by
 ``(setting, policy, seed)``: one group per evaluation job, ``policy`` being the method label
@@ -18,6 +22,7 @@ Output (default ``<sweep dir>/report``):
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import math
@@ -29,13 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from prism_rl.eval.config import ReportConfig, check
+from prism_rl.eval.config import CIConfig, ReportConfig, check
 from prism_rl.eval.episodes import TABLE2_METRICS, metric_terms, read_records_csv
 from prism_rl.io import atomic_write_bytes, atomic_write_text
 from prism_rl.eval.stats import Interval, interval
 
 __all__ = ["METHOD_LABELS", "METRIC_LABELS", "load_sweep", "table2_rows", "write_report", "learning_curves",
-           "find_training_runs"]
+           "find_training_runs", "main"]
 
 #: Display names of method labels, in table order.
 METHOD_LABELS = {
@@ -432,7 +437,29 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
     return written
 
 
-if __name__ == "__main__":  # python -m prism_rl.eval.report <sweep dir> (= prism-report)
-    from prism_rl.eval.cli import report_main
+# ================================================================================= prism-report
+def main(argv: list[str] | None = None) -> None:
+    """``prism-report <sweep dir>``: Table 2 (Markdown, CSV, LaTeX) and learning curves (PNG)."""
+    defaults, ci = ReportConfig(), CIConfig()
+    parser = argparse.ArgumentParser(prog="prism-report", description=main.__doc__)
+    parser.add_argument("sweep_dir", help="directory holding prism-eval job directories (records.csv files)")
+    parser.add_argument("--out", default=None, help="output directory (default: <sweep_dir>/report)")
+    parser.add_argument("--runs", nargs="*", default=[],
+                        help="training run directories (or their parents) for the learning curves; "
+                             "by default the runs of the evaluated checkpoints")
+    parser.add_argument("--ci-method", default=ci.method, help="hierarchical | t")
+    parser.add_argument("--level", type=float, default=ci.level)
+    parser.add_argument("--bootstrap", type=int, default=ci.bootstrap)
+    parser.add_argument("--seed", type=int, default=ci.seed, help="bootstrap generator seed")
+    parser.add_argument("--decimals", type=int, default=defaults.decimals)
+    parser.add_argument("--no-curves", action="store_true", help="skip the learning curves")
+    args = parser.parse_args(argv)
+    config = ReportConfig(ci=CIConfig(level=args.level, method=args.ci_method, bootstrap=args.bootstrap,
+                                      seed=args.seed), decimals=args.decimals)
+    out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves)
+    for name, path in out.items():
+        print(f"{name}: {path}")
 
-    report_main()
+
+if __name__ == "__main__":  # python -m prism_rl.eval.report <sweep dir> (= prism-report)
+    main()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from prism_rl.eval.cli import report_main
+from prism_rl.eval.report import main as report_main
 from prism_rl.eval.episodes import read_records_csv
 
 REPO = Path(__file__).resolve().parents[2]

@@ -17,7 +17,7 @@ ENV = {"setting": "less_crowded", "time_limit": 1.0}  # 10-step episodes
 
 
 def _train(root, variant: str, seed: int = 0):
-    from prism_rl.train.policy import train
+    from prism_rl.train.ppo import train
 
     run = root / f"{variant}_train_seed{seed}"
     cfg = {"seed": seed, "total_frames": 16, "run_name": run.name, "progress": False, "logger": "none",
@@ -91,7 +91,7 @@ def test_checkpoint_mismatches_are_refused(checkpoints):
 
 
 def test_tampered_checkpoint_is_refused(tmp_path):
-    from prism_rl.train.policy import CheckpointError
+    from prism_rl.train.checkpoint import CheckpointError
 
     bad = tmp_path / "bad.pt"
     torch.save({"format": "prism-rl/policy-checkpoint", "obj": object.__new__(EvaluateConfig)}, bad)

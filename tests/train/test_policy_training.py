@@ -1,4 +1,4 @@
-"""``prism-train`` (prism_rl.train.policy): PPO updates, frozen encoder, oracle-only stiffness,
+"""``prism-train`` (prism_rl.train.ppo, .config, .rollout, .checkpoint): PPO updates, frozen encoder, oracle-only stiffness,
 determinism, checkpoints (atomic, refused when tampered or mismatched), resume after SIGKILL,
 TensorBoard scalars, config validation and the Hydra configs.
 
@@ -195,17 +195,10 @@ from pathlib import Path
 
 import pytest
 
-from prism_rl.train.policy import (
-    CONF_DIR,
-    CheckpointError,
-    PolicyTrainer,
-    PPOConfig,
-    TrainConfig,
-    load_checkpoint,
-    load_policy,
-    save_checkpoint,
-    train,
-)
+from prism_rl import CONF_DIR
+from prism_rl.train.checkpoint import CheckpointError, load_policy, load_policy_checkpoint, save_checkpoint
+from prism_rl.train.config import PPOConfig, TrainConfig
+from prism_rl.train.ppo import PolicyTrainer, train
 
 TINY_ENCODER = {"d_model": 16, "heads": 2, "D": 8, "ffn_dim": 16, "head_hidden": 16,
                 "decoder_hidden": 16, "regressor_hidden": 8}
@@ -319,7 +312,7 @@ def test_deterministic_given_seed(tmp_path):
     for i, seed in enumerate((3, 3, 4)):
         cfg = tiny_config("height", seed=seed, total_frames=128, eval={"seed": 99})
         metrics = train(cfg, tmp_path / str(i), env_factory=fake_env_factory)
-        payload = load_checkpoint(tmp_path / str(i) / "checkpoints" / "final.pt")
+        payload = load_policy_checkpoint(tmp_path / str(i) / "checkpoints" / "final.pt")
         runs.append((payload["model"], metrics["loss_total"]))
     assert all(torch.equal(runs[0][0][k], runs[1][0][k]) for k in runs[0][0])
     assert runs[0][1] == runs[1][1]
@@ -328,7 +321,7 @@ def test_deterministic_given_seed(tmp_path):
 
 def test_checkpoint_contents_and_load_policy(tmp_path):
     train(tiny_config("oracle", total_frames=128), tmp_path, env_factory=fake_env_factory)
-    payload = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    payload = load_policy_checkpoint(tmp_path / "checkpoints" / "last.pt")
     assert payload["counters"]["frames"] == 128 and payload["counters"]["updates"] == 2
     assert set(payload) >= {"model", "optimizer", "scheduler", "rng", "config", "signature", "episode_window"}
     assert payload["config"]["policy"]["variant"] == "oracle"
@@ -369,17 +362,17 @@ def test_tampered_checkpoint_refused(tmp_path):
     with open(last, "wb") as f:
         torch.save(payload, f)
     with pytest.raises(CheckpointError, match="not a plain-tensor checkpoint"):
-        load_checkpoint(last)
+        load_policy_checkpoint(last)
     with pytest.raises(CheckpointError, match="not a plain-tensor checkpoint"):
         PolicyTrainer(tiny_config("height", resume=True, total_frames=128), tmp_path, fake_env_factory)
     # a plain pickle that is not a torch checkpoint at all
     last.write_bytes(pickle.dumps({"model": _Evil()}))
     with pytest.raises(CheckpointError):
-        load_checkpoint(last)
+        load_policy_checkpoint(last)
     # another file format
     torch.save({"weights": torch.ones(1)}, last)
     with pytest.raises(CheckpointError, match="not a prism-rl policy checkpoint"):
-        load_checkpoint(last)
+        load_policy_checkpoint(last)
 
 
 def test_checkpoint_of_other_variant_or_encoder_refused(tmp_path):
@@ -412,7 +405,7 @@ _CHILD = """
 import os, signal, sys
 sys.path.insert(0, {here!r})
 from test_policy_training import fake_env_factory, tiny_config
-from prism_rl.train.policy import PolicyTrainer
+from prism_rl.train.ppo import PolicyTrainer
 cfg = tiny_config("height", total_frames=384, checkpoint_every=2, logger="tensorboard", run_name="kill")
 trainer = PolicyTrainer(cfg, {run_dir!r}, fake_env_factory)
 def kill(t):
@@ -429,7 +422,7 @@ def test_resume_after_sigkill_continues_counters(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _CHILD.format(here=here, run_dir=str(run_dir))],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == -9, proc.stderr[-2000:]
-    counters = load_checkpoint(run_dir / "checkpoints" / "last.pt")["counters"]
+    counters = load_policy_checkpoint(run_dir / "checkpoints" / "last.pt")["counters"]
     assert (counters["frames"], counters["updates"]) == (128, 2)  # written after update 2
     cfg = tiny_config("height", total_frames=384, checkpoint_every=2, logger="tensorboard", run_name="kill",
                       resume=True)
@@ -440,7 +433,7 @@ def test_resume_after_sigkill_continues_counters(tmp_path):
     assert (metrics["frames"], metrics["updates"]) == (384, 6)
     frames = [json.loads(line)["frames"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert frames == [64, 128, 192, 256, 320, 384]  # update 3 (lost with the kill) is not counted twice
-    assert load_checkpoint(run_dir / "checkpoints" / "final.pt")["counters"]["frames"] == 384
+    assert load_policy_checkpoint(run_dir / "checkpoints" / "final.pt")["counters"]["frames"] == 384
     runs = [p for p in (run_dir / "tb").iterdir() if p.is_dir()]
     assert [p.name for p in runs] == ["kill"]  # the same TensorBoard run
     assert len(list((run_dir / "tb" / "kill").glob("events.out.tfevents.*"))) == 2
@@ -532,10 +525,10 @@ def test_async_collector_trains_with_one_update_lag(tmp_path):
 
 
 def test_final_evaluation_pools_chunks(tmp_path):
-    from prism_rl.train.policy import _final_evaluation
+    from prism_rl.train.bench import final_evaluation
 
     trainer = PolicyTrainer(tiny_config("height"), tmp_path, fake_env_factory)
-    out = _final_evaluation(trainer, episodes=5, chunk=2)
+    out = final_evaluation(trainer, episodes=5, chunk=2)
     trainer.close()
     assert out["episodes"] == 5.0
     rates = sum(out[f"{name}_rate"] for name in keys.EPISODE_OUTCOMES)
@@ -544,13 +537,13 @@ def test_final_evaluation_pools_chunks(tmp_path):
 
 def test_prism_trains_from_encoder_checkpoint(tmp_path):
     """encoder.checkpoint: a phase-1 checkpoint (prism_rl.train.encoder format) is loaded frozen."""
-    from prism_rl.models import PrismEncoder, PrismEncoderConfig
-    from prism_rl.train import encoder as enc_train
+    from prism_rl.models import PrismEncoder, PrismEncoderConfig, StandardizedEncoder
+    from prism_rl.train.checkpoint import ENCODER_FORMAT, plain_config
 
     cfg_enc = PrismEncoderConfig(**TINY_ENCODER)
-    wrapped = enc_train.StandardizedEncoder(PrismEncoder(cfg_enc), torch.zeros(4), torch.full((4,), 2.0))
+    wrapped = StandardizedEncoder(PrismEncoder(cfg_enc), torch.zeros(4), torch.full((4,), 2.0))
     path = tmp_path / "encoder.pt"
-    torch.save({"format": enc_train.CHECKPOINT_FORMAT, "encoder_config": enc_train._plain(cfg_enc),
+    torch.save({"format": ENCODER_FORMAT, "encoder_config": plain_config(cfg_enc),
                 "state_dict": wrapped.state_dict(), "train_config": {}, "epoch": 1, "val_metrics": {}}, path)
     cfg = tiny_config("prism", encoder={"checkpoint": str(path), "untrained": False})
     trainer = PolicyTrainer(cfg, tmp_path / "run", fake_env_factory)
@@ -563,7 +556,7 @@ def test_prism_trains_from_encoder_checkpoint(tmp_path):
 
 
 def test_training_seconds_sums_updates_across_resumes():
-    from prism_rl.train.policy import training_seconds
+    from prism_rl.train.bench import training_seconds
 
     # two updates of 2048 frames at 1024 and 512 frames/s, then a resumed session's update at 2048
     rows = [{"frames": 2048, "fps": 1024.0}, {"frames": 4096, "fps": 512.0}, {"frames": 6144, "fps": 2048.0}]
@@ -573,15 +566,15 @@ def test_training_seconds_sums_updates_across_resumes():
 
 def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
     from prism_rl.eval.publish import publish
-    from prism_rl.train.policy import save_checkpoint, slim_payload
+    from prism_rl.train.checkpoint import slim_payload
 
     run = tmp_path / "runs" / "height_seed0"
     train(tiny_config("height", total_frames=128), run, env_factory=fake_env_factory)
-    slim = save_checkpoint(tmp_path / "slim.pt", slim_payload(load_checkpoint(run / "checkpoints" / "final.pt")))
-    payload = load_checkpoint(slim)
+    slim = save_checkpoint(tmp_path / "slim.pt", slim_payload(load_policy_checkpoint(run / "checkpoints" / "final.pt")))
+    payload = load_policy_checkpoint(slim)
     assert "optimizer" not in payload and "rng" not in payload
     net, _ = load_policy(slim)
-    full = load_checkpoint(run / "checkpoints" / "final.pt")
+    full = load_policy_checkpoint(run / "checkpoints" / "final.pt")
     assert all(torch.equal(net.state_dict()[k], v) for k, v in full["model"].items())
     assert slim.stat().st_size < (run / "checkpoints" / "final.pt").stat().st_size
 

@@ -1,0 +1,195 @@
+"""``prism-train-encoder``'s configs (mirrors ``conf/train_encoder.yaml`` and ``conf/objective/``).
+
+:class:`EncoderTrainConfig` holds every number phase 1 reads; :func:`config_from_dict` builds it from
+the resolved Hydra mapping (unknown keys raise ``TypeError`` naming the valid ones) and validates it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from prism_rl.data.interactions import InteractionDataConfig
+from prism_rl.data.interactions import config_from_dict as data_config_from_dict
+from prism_rl.metrics import DEFAULT_PROBE_RIDGE
+from prism_rl.objectives import PrismLossConfig
+
+__all__ = [
+    "EncoderTrainConfig",
+    "EvalConfig",
+    "LogConfig",
+    "ObjectiveConfig",
+    "OptimConfig",
+    "ScheduleConfig",
+    "OBJECTIVE_ROWS",
+    "RECON_UNITS",
+    "config_from_dict",
+]
+
+#: the seven rows of Table 1 (``conf/objective/<row>.yaml``), in the paper's order
+OBJECTIVE_ROWS = ("recon_only", "reg_only", "rnc_only", "recon_reg", "rnc_reg", "recon_rnc", "full")
+RECON_UNITS = ("raw", "standardized")
+
+
+@dataclass
+class ObjectiveConfig(PrismLossConfig):
+    """A Table 1 row: :class:`~prism_rl.objectives.PrismLossConfig` plus its name and table label."""
+
+    name: str = "full"
+    label: str = "Full Model (PRISM)"
+
+    def loss_config(self) -> PrismLossConfig:
+        names = {f.name for f in dataclasses.fields(PrismLossConfig)}
+        return PrismLossConfig(**{k: v for k, v in dataclasses.asdict(self).items() if k in names})
+
+
+@dataclass
+class OptimConfig:
+    """AdamW. ``grad_clip``: max global gradient norm (None: no clipping)."""
+
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-8
+    grad_clip: float | None = 1.0
+
+
+@dataclass
+class ScheduleConfig:
+    """Learning-rate schedule per optimiser step: linear warm-up, then ``name`` down to
+    ``min_lr_ratio * lr`` at the last step. ``name``: ``cosine``, ``linear`` or ``constant``."""
+
+    name: str = "cosine"
+    warmup_steps: int = 100
+    min_lr_ratio: float = 0.05
+
+
+@dataclass
+class EvalConfig:
+    """Evaluation.
+
+    Attributes:
+        rank_subset: test (and val) targets the manifold rank and the t-SNE use (fixed, seeded).
+        subset_seed: seed of that subset (the same for every row and seed of Table 1).
+        probe_ridge: ridge strength of the linear probe (relative to N, on standardised z).
+        probe_train_max: train targets the probe is fitted on (a fixed subset when there are more).
+        batch_frames: frames per inference batch.
+    """
+
+    rank_subset: int = 2000
+    subset_seed: int = 0
+    probe_ridge: float = DEFAULT_PROBE_RIDGE
+    probe_train_max: int = 50_000
+    batch_frames: int = 256
+
+
+@dataclass
+class LogConfig:
+    """TensorBoard. ``every_steps``: train-loss logging period; ``projector_samples``: test
+    embeddings shown in the projector (0: none)."""
+
+    tensorboard: bool = True
+    every_steps: int = 20
+    projector_samples: int = 1000
+
+
+@dataclass
+class EncoderTrainConfig:
+    """Everything ``prism-train-encoder`` reads (mirrors ``conf/train_encoder.yaml``).
+
+    Attributes:
+        seed: seeds initialisation, minibatch order and dropout (not the dataset: ``data.seed``).
+        device: torch device.
+        num_threads: ``torch.set_num_threads`` (None: leave as is).
+        epochs: passes over the train split.
+        batch_frames: frames per minibatch; every target of a frame is in the batch (RnC reference
+            batch: 256 samples, about 32 frames of the train setting).
+        progress: tqdm bars.
+        out_dir: run directory (Hydra's output dir); checkpoints, metrics and TensorBoard go there.
+        data: :class:`~prism_rl.data.InteractionDataConfig` plus ``build_if_missing`` / ``overwrite``.
+        encoder: :class:`~prism_rl.models.PrismEncoderConfig` fields (``T`` comes from ``data.history``).
+        standardize_inputs: wrap the encoder in :class:`StandardizedEncoder` with the train split's
+            feature mean / std (False: mean 0, std 1).
+        recon_units: where the Recon MSE compares histories: ``"raw"`` (metres and m/s, the paper's
+            ``||X - X_hat||^2``; positions dominate, which is what the ADE measures) or
+            ``"standardized"`` (every feature scaled to unit variance, so velocities weigh as much as
+            positions).
+        objective: :class:`ObjectiveConfig` (a Table 1 row).
+    """
+
+    seed: int = 0
+    device: str = "cpu"
+    num_threads: int | None = None
+    epochs: int = 10
+    batch_frames: int = 32
+    progress: bool = True
+    out_dir: str = "outputs/encoder/run"
+    data: InteractionDataConfig = field(default_factory=InteractionDataConfig)
+    build_if_missing: bool = False
+    overwrite_data: bool = False
+    encoder: dict[str, Any] = field(default_factory=dict)
+    standardize_inputs: bool = True
+    recon_units: str = "raw"
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+    def validate(self) -> "EncoderTrainConfig":
+        for name in ("epochs", "batch_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if self.recon_units not in RECON_UNITS:
+            raise ValueError(f"recon_units={self.recon_units!r}; allowed: {', '.join(RECON_UNITS)}")
+        if self.schedule.name not in ("cosine", "linear", "constant"):
+            raise ValueError(f"schedule.name={self.schedule.name!r}; allowed: cosine, linear, constant")
+        if not 0.0 <= self.schedule.min_lr_ratio <= 1.0:
+            raise ValueError(f"schedule.min_lr_ratio={self.schedule.min_lr_ratio} must be in [0, 1]")
+        if self.schedule.warmup_steps < 0:
+            raise ValueError(f"schedule.warmup_steps={self.schedule.warmup_steps} must be >= 0")
+        if not self.optim.lr > 0:
+            raise ValueError(f"optim.lr={self.optim.lr} must be > 0")
+        if self.eval.rank_subset < 3:
+            raise ValueError(f"eval.rank_subset={self.eval.rank_subset} must be >= 3")
+        if "T" in self.encoder and self.encoder["T"] != self.data.history:
+            raise ValueError(f"encoder.T={self.encoder['T']} must equal data.history={self.data.history}")
+        self.data.validate()
+        return self
+
+
+def _build(cls, values: dict[str, Any] | None, where: str):
+    values = dict(values or {})
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise TypeError(f"unknown {where} option(s) {unknown}; valid options: {', '.join(sorted(names))}")
+    for f in dataclasses.fields(cls):
+        if f.name in values and isinstance(values[f.name], list):
+            values[f.name] = tuple(values[f.name])
+    return cls(**values)
+
+
+def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
+    """:class:`EncoderTrainConfig` from a plain dict (the resolved Hydra config); unknown keys raise
+    ``TypeError`` naming the valid ones."""
+    values = dict(values)
+    data = dict(values.pop("data", None) or {})
+    build_if_missing = bool(data.pop("build_if_missing", False))
+    overwrite = bool(data.pop("overwrite", False))
+    sub = {
+        "objective": (ObjectiveConfig, "objective"),
+        "optim": (OptimConfig, "optim"),
+        "schedule": (ScheduleConfig, "schedule"),
+        "eval": (EvalConfig, "eval"),
+        "log": (LogConfig, "log"),
+    }
+    built = {name: _build(cls, values.pop(name, None), where) for name, (cls, where) in sub.items()}
+    encoder = dict(values.pop("encoder", None) or {})
+    top = _build(EncoderTrainConfig, {k: v for k, v in values.items()}, "train_encoder")
+    return dataclasses.replace(
+        top, data=data_config_from_dict(data), build_if_missing=build_if_missing, overwrite_data=overwrite,
+        encoder=encoder, **built,
+    ).validate()

@@ -1,0 +1,476 @@
+"""``prism-train``: PPO training of the HEIGHT / PRISM / oracle navigation policy (paper phase 2).
+
+Reads top to bottom like a CleanRL script, but built from TorchRL parts::
+
+    CrowdNavEnv [N]  (+ PRISM transforms for policy=prism)  + InitTracker + GRU primer + RewardSum
+        -> Collector (frames_per_batch = N x rollout_steps, data [N, T], time last; the policy
+           writes action, its log-prob and the value V(s_t) in one pass of the shared trunk)
+        -> GAE with values correct for the recurrent critic (collected V(s_t); the critic runs one
+           step on the next observation and GRU state only where a bootstrap value is missing;
+           ``ppo.value_estimate=recompute`` uses GAE.for_recurrent instead, same numbers)
+        -> epochs x minibatches of whole env rows [N / minibatches, T]
+        -> ClipPPOLoss (recurrent mode; one trunk pass feeds both heads) -> Adam -> grad-norm
+           clipping -> linear LR schedule
+        -> TensorboardLogger, progress bar, atomic checkpoints, periodic evaluation
+
+Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
+
+    prism-train policy=height ppo=default seed=0
+    prism-train policy=prism encoder.checkpoint=outputs/encoder/full/encoder.pt
+    prism-train policy=oracle ppo=height_paper total_frames=2e8
+    prism-train run_name=my_run resume=true          # continue a killed run
+
+Programmatic use: :func:`train` (a config mapping and a run directory), :class:`PolicyTrainer`.
+Configs: :mod:`prism_rl.train.config`; env and episodes: :mod:`prism_rl.train.rollout`; checkpoint
+I/O: :mod:`prism_rl.train.checkpoint`; benchmarks: :mod:`prism_rl.train.bench`.
+
+Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt`` (every
+``checkpoint_every`` updates and at the end, written atomically) and ``checkpoints/final.pt``,
+``metrics.jsonl`` (one line per update), ``eval.jsonl`` (periodic evaluation), ``tb/`` (TensorBoard).
+
+Resume restores model, optimiser, scheduler, counters, RNG states and the recent-episode window; the
+environments start fresh episodes from a seed derived from ``(seed, updates)`` (in-flight episodes
+of the killed run are lost, their frames are not counted twice), and TensorBoard events written
+after the checkpoint are purged so the curves continue in the same run.
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import math
+import os
+import random
+import sys
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from prism_rl import CONF_DIR, keys
+from prism_rl.hparams import flatten_hparams
+from prism_rl.io import atomic_write_text
+from prism_rl.models.height import HeightActorCritic
+from prism_rl.train.checkpoint import (
+    POLICY_FORMAT,
+    POLICY_VERSION,
+    CheckpointError,
+    check_signature,
+    encoder_signature,
+    load_policy_checkpoint,
+    save_checkpoint,
+)
+from prism_rl.train.config import TrainConfig
+from prism_rl.train.rollout import (
+    EpisodeWindow,
+    build_env,
+    default_env_factory,
+    evaluate_policy,
+    load_frozen_encoder,
+    worker_env,
+)
+
+__all__ = ["PolicyTrainer", "train", "main"]
+
+
+# =================================================================================== trainer
+class PolicyTrainer:
+    """Owns setup, the collect / optimise loop, logging, checkpoints and resume.
+
+    Args:
+        cfg: a validated :class:`TrainConfig`.
+        run_dir: where checkpoints, logs and metrics go.
+        env_factory: ``(num_envs, seed, device, env_cfg) -> EnvBase`` (default: :class:`CrowdNavEnv`);
+            tests pass a small fake env with the same keys.
+    """
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | os.PathLike, env_factory: Callable | None = None):
+        cfg.validate()
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.ckpt_dir = self.run_dir / "checkpoints"
+        self.env_factory = env_factory
+        #: callables ``(trainer) -> None`` run after each minibatch backward (tests use it to kill a run).
+        self.minibatch_hooks: list[Callable[["PolicyTrainer"], None]] = []
+        self.frames = 0
+        self.updates = 0
+        self.window = EpisodeWindow(cfg.episode_window)
+        self._closed = False
+        self._setup()
+
+    # ------------------------------------------------------------------ setup
+    def _seed_everything(self, seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed % 2**32)
+        torch.manual_seed(seed)
+
+    def _setup(self) -> None:
+        from torchrl.objectives import ClipPPOLoss
+        from torchrl.objectives.value import GAE
+
+        cfg, ppo = self.cfg, self.cfg.ppo
+        last = self.ckpt_dir / "last.pt"
+        payload = None
+        if last.exists():
+            if not cfg.resume:
+                raise FileExistsError(
+                    f"{last} exists: pass resume=true to continue that run, or choose another run_name")
+            payload = load_policy_checkpoint(last, cfg.device)
+        if cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
+        self._seed_everything(cfg.seed)
+        self.device = torch.device(cfg.device)
+
+        self.encoder = load_frozen_encoder(cfg.encoder, cfg.device) if cfg.policy.variant == "prism" else None
+        if self.encoder is not None:
+            cfg.policy.style_dim = int(self.encoder.out_dim)  # D of the style vector
+        # the network needs the action spec: build one env-less probe of the spec from a tiny env
+        probe = (self.env_factory or default_env_factory)(1, cfg.seed, cfg.device, cfg.env)
+        action_spec = probe.action_spec_unbatched
+        probe.close()
+        self.net = HeightActorCritic(cfg.policy, action_spec).to(self.device)
+        self.signature = {**self.net.signature(), "encoder": encoder_signature(self.encoder)}
+
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=ppo.lr, eps=ppo.adam_eps)
+        self.total_updates = max(1, math.ceil(cfg.total_frames / ppo.frames_per_batch))
+        end = ppo.lr_final_fraction if ppo.lr_schedule == "linear" else 1.0
+        self.scheduler = torch.optim.lr_scheduler.LinearLR(
+            self.optimizer, start_factor=1.0, end_factor=end, total_iters=max(1, self.total_updates - 1))
+
+        if payload is not None:
+            self._restore(payload, last)
+        self.env_seed = cfg.seed if self.updates == 0 else int(
+            np.random.SeedSequence([cfg.seed, self.updates]).generate_state(1)[0])
+        # async: the training env lives in the collector's worker process
+        self.env = None if cfg.collector == "async" else build_env(
+            cfg, ppo.num_envs, self.env_seed, self.net, self.encoder, self.env_factory)
+        self.eval_env = None
+        if cfg.eval.every > 0:
+            self.eval_env = build_env(cfg, cfg.eval.episodes, cfg.eval.seed, self.net, self.encoder,
+                                      self.env_factory)
+
+        # the loss's critic is the value head alone: it reads the trunk features the actor has just
+        # written into the same minibatch, so the trunk (attention, LiDAR, GRU) runs once per
+        # minibatch and both loss terms still train it
+        self.loss = ClipPPOLoss(
+            actor_network=self.net.actor, critic_network=self.net.value_head,
+            clip_epsilon=ppo.clip_epsilon, entropy_coeff=ppo.entropy_coeff, critic_coeff=ppo.critic_coeff,
+            loss_critic_type=ppo.loss_critic_type, clip_value=ppo.clip_value, normalize_advantage=False)
+        if ppo.value_estimate == "recompute":
+            self.gae = GAE.for_recurrent(gamma=ppo.gamma, lmbda=ppo.lmbda, value_network=self.net.critic,
+                                         average_gae=False)
+        else:
+            self.gae = GAE(gamma=ppo.gamma, lmbda=ppo.lmbda, value_network=None, average_gae=False)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._write_config()
+        self._setup_logger()
+
+    def _restore(self, payload: Mapping[str, Any], path: Path) -> None:
+        check_signature(payload["signature"], self.signature, path)
+        try:
+            self.net.load_state_dict(payload["model"])
+            self.optimizer.load_state_dict(payload["optimizer"])
+            self.scheduler.load_state_dict(payload["scheduler"])
+            counters = payload["counters"]
+            self.frames, self.updates = int(counters["frames"]), int(counters["updates"])
+            self.window.load_state_dict(payload["episode_window"])
+            rng = payload["rng"]
+            torch.set_rng_state(rng["torch"].cpu())
+            np.random.set_state(("MT19937", rng["numpy"].cpu().numpy().astype(np.uint32), int(rng["numpy_pos"]),
+                                 0, 0.0))
+            random.setstate((rng["python_version"], tuple(rng["python"].tolist()), None))
+            if self.device.type == "cuda" and rng.get("cuda"):
+                torch.cuda.set_rng_state_all([t.cpu() for t in rng["cuda"]])
+        except (KeyError, RuntimeError, ValueError, TypeError) as err:
+            raise CheckpointError(f"refusing to load {path}: malformed entry ({err})") from err
+        if self.frames >= self.cfg.total_frames:
+            print(f"[prism-train] {path} already holds {self.frames} >= total_frames={self.cfg.total_frames}")
+
+    def _payload(self) -> dict[str, Any]:
+        np_state = np.random.get_state()
+        py_state = random.getstate()
+        return {
+            "format": POLICY_FORMAT,
+            "version": POLICY_VERSION,
+            "signature": self.signature,
+            "model": self.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "counters": {"frames": self.frames, "updates": self.updates, "episodes": self.window.total},
+            "episode_window": self.window.state_dict(),
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": torch.from_numpy(np_state[1].astype(np.int64)),
+                "numpy_pos": int(np_state[2]),
+                "python_version": int(py_state[0]),
+                "python": torch.tensor(py_state[1], dtype=torch.int64),
+                "cuda": ([t.cpu() for t in torch.cuda.get_rng_state_all()]
+                         if self.device.type == "cuda" else []),
+            },
+            "config": self.cfg.to_dict(),
+        }
+
+    def save(self, final: bool = False) -> Path:
+        """Atomic checkpoint to ``checkpoints/last.pt`` (and ``final.pt`` at the end)."""
+        payload = self._payload()
+        path = self.ckpt_dir / "last.pt"
+        save_checkpoint(path, payload)
+        if final:
+            save_checkpoint(self.ckpt_dir / "final.pt", payload)
+        return path
+
+    def _write_config(self) -> None:
+        atomic_write_text(self.run_dir / "config.json", json.dumps(self.cfg.to_dict(), indent=2, default=str))
+
+    def _setup_logger(self) -> None:
+        self.logger = None
+        # metrics.jsonl / eval.jsonl: drop lines written after the checkpoint we resumed from
+        for name in ("metrics.jsonl", "eval.jsonl"):
+            path = self.run_dir / name
+            if path.exists():
+                kept = [line for line in path.read_text().splitlines()
+                        if line.strip() and json.loads(line)["frames"] <= self.frames]
+                atomic_write_text(path, "".join(line + "\n" for line in kept))
+        if self.cfg.logger == "tensorboard":
+            from torch.utils.tensorboard import SummaryWriter
+            from torchrl.record.loggers import TensorboardLogger
+
+            purge = self.frames if self.updates > 0 else None
+
+            class _Logger(TensorboardLogger):
+                """torchrl's TensorboardLogger whose writer purges events after the resume step."""
+
+                def _create_experiment(self):
+                    return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=purge)
+
+            self.logger = _Logger(exp_name=self.cfg.run_name, log_dir=str(self.run_dir / "tb"))
+            if self.updates == 0:
+                self.logger.log_hparams(flatten_hparams(self.cfg.to_dict()))
+
+    def _log(self, metrics: Mapping[str, float], prefix: str = "") -> None:
+        if self.logger is not None:
+            for name, value in metrics.items():
+                if value is not None and math.isfinite(value):
+                    self.logger.log_scalar(f"{prefix}{name}", float(value), step=self.frames)
+
+    def _append(self, name: str, record: Mapping[str, Any]) -> None:
+        with open(self.run_dir / name, "a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    # ---------------------------------------------------------------- optimise
+    @torch.no_grad()
+    def compute_advantage(self, data) -> None:
+        """Write ``state_value``, ``("next", "state_value")``, ``advantage`` and ``value_target`` into
+        ``data`` ``[N, T]`` (time last).
+
+        ``value_estimate=collected``: ``V(s_t)`` is the value head's output during collection (same
+        parameters, same recurrent state as a recurrent re-run would use), ``V(s_{t+1})`` is
+        ``V(s_{t+1})`` of the next row inside an episode, and the critic runs one step on the
+        ``next`` observation and recurrent state only where that row does not exist: the last step
+        of the rollout and truncated episode ends (terminated ends are not bootstrapped).
+        ``value_estimate=recompute``: :meth:`torchrl.objectives.value.GAE.for_recurrent` re-runs the
+        recurrent critic over both sequences (twice the cost, the reference path).
+        """
+        from torchrl.modules import set_recurrent_mode
+
+        ppo = self.cfg.ppo
+        if ppo.value_estimate == "recompute":
+            data.exclude("state_value", ("next", "state_value"), inplace=True)
+            with set_recurrent_mode(True):
+                self.gae(data)
+            # GAE writes its value estimate to a shallow copy when an input holds NaN (the NaN
+            # stiffness of the robot slot does so for policy=oracle): recover V from
+            # value_target = advantage + V, which it writes in place
+            if "state_value" not in data.keys():
+                data.set("state_value", data.get("value_target") - data.get("advantage"))
+        else:
+            value = data.get("state_value")  # [N, T, 1]
+            next_value = torch.zeros_like(value)
+            next_value[:, :-1] = value[:, 1:]
+            done = data.get(("next", keys.DONE)).reshape(value.shape)
+            terminated = data.get(("next", keys.TERMINATED)).reshape(value.shape)
+            bootstrap = done & ~terminated
+            bootstrap[:, -1] = ~terminated[:, -1]
+            bootstrap = bootstrap.squeeze(-1)
+            if bootstrap.any():
+                nxt = data.get("next")[bootstrap].select(*self.net.critic.in_keys, strict=True)
+                next_value[bootstrap] = self.net.critic(nxt).get("state_value")
+            data.set(("next", "state_value"), next_value)
+            self.gae(data)
+        if ppo.normalize_advantage:
+            adv = data.get("advantage")
+            data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
+
+    def _optimise(self, data) -> dict[str, float]:
+        """Advantages, then ``epochs x minibatches`` PPO steps on whole env rows; returns mean loss terms."""
+        from torchrl.modules import set_recurrent_mode
+
+        ppo = self.cfg.ppo
+        self.compute_advantage(data)
+        # only what the loss reads (drops "next", the PRISM history, ...): cheaper minibatch indexing
+        # (the stale trunk features are dropped too: the actor recomputes them for the value head)
+        data = data.select(*self.net.actor.in_keys, keys.ACTION, "action_log_prob", "advantage", "value_target",
+                           "state_value")
+        n = data.shape[0]
+        per = n // ppo.minibatches
+        sums: dict[str, float] = {}
+        count = 0
+        params = list(self.net.parameters())
+        for _ in range(ppo.epochs):
+            perm = torch.randperm(n)
+            for i in range(ppo.minibatches):
+                batch = data[perm[i * per:(i + 1) * per].to(data.device)]
+                with set_recurrent_mode(True):
+                    out = self.loss(batch)
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+                self.optimizer.zero_grad(set_to_none=True)
+                total.backward()
+                for hook in self.minibatch_hooks:
+                    hook(self)
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, ppo.max_grad_norm)
+                self.optimizer.step()
+                row = {k: float(v.detach()) for k, v in out.items() if v.numel() == 1}
+                row["loss_total"] = float(total.detach())
+                row["grad_norm"] = float(grad_norm)
+                for k, v in row.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                count += 1
+        return {k: v / count for k, v in sums.items()}
+
+    # -------------------------------------------------------------------- loop
+    def train(self) -> dict[str, Any]:
+        """Collect and optimise until ``total_frames``; returns the last metrics."""
+        from torchrl.collectors import Collector
+        from tqdm import tqdm
+
+        cfg, ppo = self.cfg, self.cfg.ppo
+        remaining = cfg.total_frames - self.frames
+        last_metrics: dict[str, Any] = {"frames": self.frames, "updates": self.updates}
+        if remaining <= 0:
+            return last_metrics
+        batches = math.ceil(remaining / ppo.frames_per_batch)
+        common = dict(frames_per_batch=ppo.frames_per_batch, total_frames=batches * ppo.frames_per_batch,
+                      device=self.device, auto_register_policy_transforms=False)
+        if cfg.collector == "async":
+            env_fn = functools.partial(worker_env, cfg.to_dict(), ppo.num_envs, self.env_seed, self.encoder,
+                                       self.env_factory)
+            collector = Collector(env_fn, self.net.operator, num_collectors=1, sync=False,
+                                  track_policy_version=True, **common)
+        else:
+            collector = Collector(self.env, self.net.operator, **common)
+        bar = tqdm(total=cfg.total_frames, initial=self.frames, disable=not cfg.progress, unit="frames",
+                   dynamic_ncols=True, file=sys.stdout)
+        start_updates = self.updates
+        try:
+            t0 = time.perf_counter()
+            for data in collector:
+                t_collect = time.perf_counter() - t0
+                self.net.train()
+                self.window.add(data)
+                metrics = self._optimise(data)
+                if cfg.collector == "async":
+                    collector.update_policy_weights_()
+                self.scheduler_step()
+                t_total = time.perf_counter() - t0
+                frames = data.numel()
+                self.frames += frames
+                self.updates += 1
+                metrics.update({"lr": self._lr_used, "fps": frames / t_total, "fps_collect": frames / max(t_collect, 1e-9),
+                                "episodes": float(self.window.total)})
+                if "policy_version" in data.keys():
+                    # updates between the weights that collected the batch and the ones it trained
+                    version = data.get("policy_version").float().mean().item()
+                    metrics["policy_lag"] = (self.updates - 1 - start_updates) - version
+                summary = self.window.summary()
+                metrics.update({f"episode/{k}": v for k, v in summary.items()})
+                if self.updates % cfg.log_every == 0:
+                    self._log({f"train/{k}": v for k, v in metrics.items()})
+                self._append("metrics.jsonl", {"frames": self.frames, "updates": self.updates, **metrics})
+                bar.update(frames)
+                bar.set_postfix(fps=f"{metrics['fps']:.0f}", success=f"{summary.get('success_rate', float('nan')):.2f}",
+                                refresh=False)
+                last_metrics = {"frames": self.frames, "updates": self.updates, **metrics}
+                done = self.frames >= cfg.total_frames
+                if cfg.eval.every and (self.updates % cfg.eval.every == 0 or done):
+                    ev = self.evaluate()
+                    last_metrics.update({f"eval/{k}": v for k, v in ev.items()})
+                if self.updates % cfg.checkpoint_every == 0 and not done:
+                    self.save()
+                if done:
+                    break
+                t0 = time.perf_counter()
+            self.save(final=True)
+        finally:
+            bar.close()
+            collector.shutdown(close_env=cfg.collector == "async")
+        return last_metrics
+
+    def scheduler_step(self) -> None:
+        """Advance the LR schedule after an update (remembering the rate that update used)."""
+        self._lr_used = self.optimizer.param_groups[0]["lr"]
+        if self.updates + 1 < self.total_updates:
+            self.scheduler.step()
+
+    def evaluate(self) -> dict[str, float]:
+        """Deterministic episodes on the held-out eval seeds; logged under ``eval/``."""
+        if self.eval_env is None:
+            self.eval_env = build_env(self.cfg, self.cfg.eval.episodes, self.cfg.eval.seed, self.net,
+                                      self.encoder, self.env_factory)
+        self.net.eval()
+        out = evaluate_policy(self.eval_env, self.net.actor, self.cfg.eval.episodes, self.cfg.eval.max_steps,
+                              seed=self.cfg.eval.seed)
+        self.net.train()
+        self._log({f"eval/{k}": v for k, v in out.items()})
+        self._append("eval.jsonl", {"frames": self.frames, "updates": self.updates, **out})
+        return out
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for env in (self.env, self.eval_env):
+            if env is not None and not env.is_closed:
+                env.close()
+        if self.logger is not None:
+            self.logger.experiment.flush()
+            self.logger.experiment.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
+          env_factory: Callable | None = None) -> dict[str, Any]:
+    """Validate ``config``, train, close everything; returns the last metrics."""
+    cfg = config if isinstance(config, TrainConfig) else TrainConfig.from_dict(config)
+    with PolicyTrainer(copy.deepcopy(cfg), run_dir, env_factory) as trainer:
+        return trainer.train()
+
+
+# ======================================================================================= Hydra
+def main() -> None:
+    """``prism-train`` console script (Hydra)."""
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import DictConfig, OmegaConf
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base=None)
+    def _main(dcfg: DictConfig) -> None:
+        values = OmegaConf.to_container(dcfg, resolve=True)
+        cfg = TrainConfig.from_dict(values)  # fails here, before any work, on a bad value
+        run_dir = HydraConfig.get().runtime.output_dir
+        metrics = train(cfg, run_dir)
+        print(json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
+
+    _main()
+
+
+if __name__ == "__main__":
+    main()
