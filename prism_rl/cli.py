@@ -3,6 +3,8 @@
 - ``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``: drives
   ``CrowdNavEnv`` with a uniformly random policy and prints every finished episode's outcome and
   statistics, then the outcome rates.
+- ``prism-rl headroom [hydra overrides]`` / ``prism-rl headroom-report <sweep dir>``: what knowing
+  each pedestrian's stiffness is worth to a model-predictive planner (:mod:`prism_rl.headroom`).
 - ``prism-rl quickstart [--out outputs/quickstart] [--smoke] ...``: the whole pipeline at small
   scale (:mod:`prism_rl.eval.quickstart`).
 """
@@ -54,6 +56,14 @@ def _rollout_main(args) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["headroom"]:
+        from prism_rl.headroom.cli import headroom_main
+
+        return headroom_main(argv[1:])
+    if argv[:1] == ["headroom-report"]:
+        from prism_rl.headroom.cli import report_main
+
+        return report_main(argv[1:])
     if argv[:1] == ["quickstart"]:
         from prism_rl.eval.quickstart import main as quickstart_main
 
@@ -65,6 +75,8 @@ def main(argv: list[str] | None = None) -> None:
     ro.add_argument("--num-envs", type=int, default=4)
     ro.add_argument("--steps", type=int, default=500)
     ro.add_argument("--seed", type=int, default=0)
+    sub.add_parser("headroom", help="model-predictive headroom probe, one cell per Hydra job (conf/headroom.yaml)")
+    sub.add_parser("headroom-report", help="headroom table and figure from probe cells")
     sub.add_parser("quickstart", help="the whole pipeline at small scale (see prism-rl quickstart --help)")
     args = parser.parse_args(argv)
     if args.command == "rollout":

@@ -1,0 +1,49 @@
+# prism-rl headroom: the model-predictive planner under one crowd model (prism_rl.headroom.probe.HeadroomConfig).
+# Every crowd model plays the same scenario list (eval_seed), so cells pair episode by episode.
+#
+#   prism-rl headroom crowd_model=nominal                         # one cell, 300 episodes of `train`
+#   prism-rl headroom -m crowd_model=true,nominal,constant_velocity,estimated \
+#       env.robot_visible_fraction=1.0,0.2 env.goal_distance='[5,6]','[7,9]'
+#   prism-rl headroom -m crowd_model=true,nominal env=train,less_crowded,more_crowded,less_constrained,more_constrained
+#   prism-rl headroom-report outputs/headroom/<sweep> --out docs/headroom
+#
+# Hydra reads the bare word `true` as a boolean: crowd_model=true is taken as the model "true".
+defaults:
+  - env: train            # the density setting: conf/env/*.yaml
+  - regime: default       # SimConfig overrides of a regime (conf/regime/*.yaml); `paper`: see docs/headroom
+  - _self_
+
+crowd_model: "true"       # true | nominal | constant_velocity | estimated (prism_rl.headroom.planner.CROWD_MODELS)
+episodes: 300             # scenarios played per cell (the issue's bar: >= 300)
+eval_seed: 20240601       # scenario list seed (prism-eval's default: the same lists)
+num_envs: 16              # envs stepped together
+num_threads: 1            # torch threads (the encoder of crowd_model=estimated)
+encoder_checkpoint: docs/results/checkpoints/encoder.pt   # crowd_model=estimated: the PRISM encoder
+prism: {}                 # keyword arguments of prism_rl.transforms.prism_transforms (estimated only)
+
+planner:                  # prism_rl.headroom.planner.PlannerConfig (every field documented there)
+  horizon: 20             # steps of 0.1 s: 2 s
+  replan_every: 2
+  v_targets: [0.0, 0.25, 0.5]
+  w_targets: [-1.0, -0.4, 0.0, 0.4, 1.0]
+  prediction: shared      # shared (one crowd rollout, robot on its previous plan) | per_candidate (16x the ORCA cost)
+  discount: 0.95
+  nominal_mu: 0.5
+  collision_margin: 0.05
+  grid_resolution: 0.1
+  field_clearance: 0.1
+  field_penalty: 4.0
+  field_blocked: 1000.0
+  tile_spacing: 30.0
+
+sweep_name: default
+cell: ${crowd_model}_${env.setting}_vis${env.robot_visible_fraction}_goal${env.goal_distance[0]}-${env.goal_distance[1]}
+
+hydra:
+  run:
+    dir: outputs/headroom/${sweep_name}/${cell}
+  sweep:
+    dir: outputs/headroom/${sweep_name}
+    subdir: ${cell}
+  job:
+    chdir: false

@@ -1,0 +1,221 @@
+"""One headroom cell: the model-predictive planner under one crowd model on a fixed scenario list.
+
+A cell is a crowd model x an env configuration (setting, ``robot_visible_fraction``, goal distance,
+...). Its scenarios are :func:`prism_rl.eval.episodes.make_eval_scenarios` of that env config and
+``eval_seed``, replayed by :func:`prism_rl.eval.episodes.run_episodes` exactly as ``prism-eval`` does,
+so every crowd model plays the same episodes and records pair episode by episode.
+
+``crowd_model=estimated`` runs the env inside the deployed PRISM transforms
+(:func:`prism_rl.transforms.prism_transforms` around the frozen encoder of ``encoder_checkpoint``)
+and reads mu from the encoder's regression head on ``("prism", "z_raw")``; a human gets
+``planner.nominal_mu`` until its first estimate (``alpha > 0``).
+
+Outputs (``out_dir``): ``records.csv`` (:data:`~prism_rl.eval.episodes.RECORD_FIELDS`, ``policy`` =
+``mpc:<crowd model>``), ``summary.json`` (metrics, the resolved config, wall time, mu error of the
+estimates for ``estimated``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+from prism_rl import keys
+from prism_rl.headroom.planner import CROWD_MODELS, MPCPlanner, PlannerConfig
+
+__all__ = ["HeadroomConfig", "PlannerPolicy", "run_cell"]
+
+
+def _check(cond: bool, message: str) -> None:
+    if not cond:
+        raise ValueError(message)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def sim_config(env: Mapping[str, Any]):
+    """The validated :class:`~prism_rl.sim.SimConfig` of an env mapping (``setting`` + overrides)."""
+    from prism_rl.sim import make_config
+
+    values = {k: v for k, v in dict(env).items() if k not in ("setting", "name")}
+    return make_config(env.get("setting", "train"), **values)
+
+
+@dataclass
+class HeadroomConfig:
+    """One headroom cell (``conf/headroom.yaml``).
+
+    Attributes:
+        crowd_model: one of :data:`~prism_rl.headroom.planner.CROWD_MODELS`.
+        env: the env mapping (``conf/env/<setting>.yaml`` plus SimConfig overrides, e.g.
+            ``robot_visible_fraction``, ``goal_distance``, ``time_limit``).
+        episodes: scenarios played (the first ``episodes`` of the list drawn from ``eval_seed``).
+        eval_seed: scenario list seed (the same as ``prism-eval``'s, so the lists match).
+        num_envs: envs stepped together.
+        encoder_checkpoint: the PRISM encoder for ``crowd_model=estimated``.
+        prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms` (``estimated`` only).
+        planner: :class:`~prism_rl.headroom.planner.PlannerConfig`.
+        num_threads: torch threads (``estimated``'s encoder).
+    """
+
+    crowd_model: str = "true"
+    env: dict = field(default_factory=lambda: {"setting": "train"})
+    episodes: int = 300
+    eval_seed: int = 20240601
+    num_envs: int = 16
+    encoder_checkpoint: str = "docs/results/checkpoints/encoder.pt"
+    prism: dict = field(default_factory=dict)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    num_threads: int = 1
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "HeadroomConfig":
+        values = dict(values)
+        if values.get("crowd_model") is True:  # Hydra's parser reads the bare word `true` as a boolean
+            values["crowd_model"] = "true"
+        known = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(values) - set(known))
+        _check(not unknown, f"headroom: unknown field(s) {unknown}; known fields: {', '.join(known)}")
+        planner = dict(values.pop("planner", None) or {})
+        pknown = [f.name for f in dataclasses.fields(PlannerConfig)]
+        punknown = sorted(set(planner) - set(pknown))
+        _check(not punknown, f"planner: unknown field(s) {punknown}; known fields: {', '.join(pknown)}")
+        for name in ("v_targets", "w_targets"):
+            if name in planner and isinstance(planner[name], (list, tuple)):
+                planner[name] = tuple(planner[name])
+        return cls(planner=PlannerConfig(**planner), **values).validate()
+
+    def validate(self) -> "HeadroomConfig":
+        """Check every field before any work; ``ValueError`` names the field and the allowed values."""
+        _check(self.crowd_model in CROWD_MODELS,
+               f"crowd_model={self.crowd_model!r} is unknown; allowed: {', '.join(CROWD_MODELS)}")
+        for name, lo in (("episodes", 1), ("num_envs", 1), ("num_threads", 1)):
+            v = getattr(self, name)
+            _check(_is_int(v) and v >= lo, f"{name}={v!r} must be an int >= {lo}")
+        _check(_is_int(self.eval_seed) and self.eval_seed >= 0, f"eval_seed={self.eval_seed!r} must be an int >= 0")
+        _check(isinstance(self.env, Mapping) and "setting" in self.env,
+               f"env={self.env!r} must be a mapping with a 'setting' (conf/env/*.yaml)")
+        sim_config(self.env)  # SimConfig validation: names the field and the allowed values
+        self.planner.validate()
+        if self.crowd_model == "estimated":
+            _check(bool(self.encoder_checkpoint) and Path(self.encoder_checkpoint).is_file(),
+                   f"encoder_checkpoint={self.encoder_checkpoint!r}: crowd_model=estimated needs an existing "
+                   "PRISM encoder checkpoint file")
+        return self
+
+
+class PlannerPolicy(TensorDictModuleBase):
+    """Writes ``"action"`` ``[N]`` from :class:`MPCPlanner` for the env's world under one crowd model.
+
+    Reads the simulator through ``base_env.world`` (privileged), and for ``estimated`` the
+    transforms' ``("prism", "z_raw")`` ``[N, A, D]`` and ``("prism", "alpha")`` ``[N, A]``.
+    """
+
+    in_keys: list = []
+    out_keys = [keys.ACTION]
+
+    def __init__(self, base_env, crowd_model: str, planner: PlannerConfig, regress=None):
+        super().__init__()
+        _check(crowd_model in CROWD_MODELS, f"crowd_model={crowd_model!r}; allowed: {', '.join(CROWD_MODELS)}")
+        self.base, self.crowd_model, self.regress = base_env, crowd_model, regress
+        self.planner = MPCPlanner(base_env.config, planner)
+        self.nominal = planner.nominal_mu
+        self.mu_errors: list[np.ndarray] = []  # |mu_hat - mu| of estimated humans at every step
+
+    def _mu(self, td) -> np.ndarray | None:
+        crowd = self.base.world.crowd
+        if self.crowd_model == "constant_velocity":
+            return None
+        if self.crowd_model == "true":
+            return np.nan_to_num(crowd.stiffness, nan=self.nominal)
+        mu = np.full(crowd.stiffness.shape, self.nominal)
+        if self.crowd_model == "estimated":
+            z = td.get(keys.PRISM_Z_RAW)[:, 1:]  # agents slot j + 1 is human j
+            est = (td.get(keys.PRISM_ALPHA)[:, 1:] > 0).cpu().numpy() & crowd.present
+            with torch.no_grad():
+                mu_hat = self.regress(z).cpu().numpy().astype(float)
+            mu = np.where(est, mu_hat, mu)
+            if est.any():
+                self.mu_errors.append(np.abs(mu_hat - crowd.stiffness)[est])
+        return mu
+
+    def forward(self, td):
+        actions = self.planner.act(self.base.world, self._mu(td))
+        td.set(keys.ACTION, torch.as_tensor(actions, dtype=torch.int64, device=td.device))
+        return td
+
+
+def _make_env(cfg: HeadroomConfig, scenarios, num_envs: int):
+    """The replaying env (+ PRISM transforms for ``estimated``) and the regression head."""
+    from prism_rl.envs import make_env
+
+    base = make_env(dict(cfg.env), num_envs=num_envs, seed=cfg.eval_seed, scenarios=scenarios)
+    if cfg.crowd_model != "estimated":
+        return base, base, None
+    from torchrl.envs import TransformedEnv
+
+    from prism_rl.train.checkpoint import load_encoder
+    from prism_rl.transforms import prism_transforms
+
+    encoder = load_encoder(cfg.encoder_checkpoint)
+    inner = getattr(encoder, "encoder", encoder)
+    _check(hasattr(inner, "regress"), f"encoder_checkpoint={cfg.encoder_checkpoint!r} has no regression head")
+    return TransformedEnv(base, prism_transforms(encoder, **dict(cfg.prism))), base, inner.regress
+
+
+def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None = None, *,
+             progress: bool = False) -> dict[str, Any]:
+    """Play ``cfg.episodes`` paired episodes with the planner; write ``records.csv`` and ``summary.json``.
+
+    Returns:
+        the summary (metrics of :func:`prism_rl.eval.episodes.summarize`, config, timings).
+    """
+    from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize, write_json, write_records_csv
+    cfg = cfg if isinstance(cfg, HeadroomConfig) else HeadroomConfig.from_dict(cfg)
+    cfg.validate()
+    torch.set_num_threads(cfg.num_threads)
+    t0 = time.perf_counter()
+    sim_cfg = sim_config(cfg.env)
+    scenarios = make_eval_scenarios(sim_cfg, cfg.episodes, cfg.eval_seed)
+    num_envs = min(cfg.num_envs, cfg.episodes)
+    env, base, regress = _make_env(cfg, scenarios, num_envs)
+    policy = PlannerPolicy(base, cfg.crowd_model, cfg.planner, regress)
+    meta = {"setting": sim_cfg.setting, "policy": f"mpc:{cfg.crowd_model}", "seed": 0, "eval_seed": cfg.eval_seed}
+    try:
+        records = run_episodes(env, policy, cfg.episodes, metadata=meta)
+    finally:
+        env.close()
+    seconds = time.perf_counter() - t0
+    summary: dict[str, Any] = {
+        "crowd_model": cfg.crowd_model,
+        "metrics": summarize(records),
+        "seconds": seconds,
+        "config": dataclasses.asdict(cfg),
+        "sim_config": dataclasses.asdict(sim_cfg),
+    }
+    if policy.mu_errors:
+        err = np.concatenate(policy.mu_errors)
+        summary["estimated_mu_mae"] = float(err.mean())
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        write_records_csv(out / "records.csv", records)
+        write_json(out / "summary.json", summary)
+    if progress:
+        m = summary["metrics"]
+        print(f"headroom {cfg.crowd_model} {sim_cfg.setting} vis={sim_cfg.robot_visible_fraction} "
+              f"goal={tuple(sim_cfg.goal_distance)}: success {m['success']:.3f}, collision human "
+              f"{m['collision_human']:.3f} obstacle {m['collision_obstacle']:.3f}, timeout {m['timeout']:.3f} "
+              f"({len(records)} episodes, {seconds:.0f} s)", flush=True)
+    return summary

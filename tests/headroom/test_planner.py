@@ -1,0 +1,104 @@
+"""The headroom planner: robot rollouts match the env, ORCA predictions depend on mu, a head-on human
+is avoided, and only the mu given differs between crowd models."""
+
+import numpy as np
+import pytest
+
+from prism_rl.envs import CrowdNavEnv
+from prism_rl.eval.episodes import run_episodes
+from prism_rl.headroom.planner import (CrowdPredictor, DistanceField, MPCPlanner, PlannerConfig, robot_rollout,
+                                       tracking_actions)
+from prism_rl.headroom.probe import PlannerPolicy
+from prism_rl.sim import Scenario, make_config
+
+EMPTY = dict(num_humans=(1, 1), num_boxes=(0, 0))
+
+
+def head_on(mu: float, seen: bool = True) -> Scenario:
+    """Robot at (-2.5, 0) facing +x toward (2.5, 0); one human walking the same line the other way."""
+    return Scenario(robot_position=[-2.5, 0.0], robot_heading=0.0, robot_goal=[2.5, 0.0],
+                    human_positions=[[2.5, 0.0]], human_goals=[[-3.5, 0.0]], human_stiffness=[mu],
+                    boxes=np.zeros((0, 4)), human_sees_robot=[seen], seed=3)
+
+
+def play(model: str, mu: float, seen: bool = True, **planner):
+    env = CrowdNavEnv(num_envs=1, setting="custom", seed=0, scenarios=[head_on(mu, seen)], **EMPTY)
+    policy = PlannerPolicy(env, model, PlannerConfig(**planner))
+    actions = []
+
+    def record(td):
+        td = policy(td)
+        actions.append(int(td["action"][0]))
+        return td
+
+    rec = run_episodes(env, record, 1)[0]
+    env.close()
+    return rec, actions
+
+
+def test_robot_rollout_matches_the_env():
+    cfg = make_config("custom", **EMPTY)
+    env = CrowdNavEnv(num_envs=1, setting="custom", seed=0, scenarios=[head_on(0.5)], **EMPTY)
+    env.reset()
+    w = env.world
+    acts = tracking_actions(cfg, 0.0, 0.0, np.array([[0.5, 0.4]]), 15)
+    _, _, end, v, _, theta = robot_rollout(cfg, w.robot_position[0], w.robot_heading[0], 0.0, 0.0, acts)
+    for t in range(15):
+        w.step(acts[:, t])
+        np.testing.assert_allclose(w.robot_position[0], end[0, t], atol=1e-9)
+        assert w.robot_v[0] == pytest.approx(v[0, t])
+    assert v[0, -1] == pytest.approx(0.5) and theta[0, -1] > 0
+    env.close()
+
+
+def test_distance_field_goes_around_a_wall_of_furniture():
+    cfg = make_config("custom", **EMPTY)
+    wall = np.array([[0.0, -1.0, 0.2, 3.6]])  # x = 0, y from -4.6 to 2.6: the way round is over the top
+    field = DistanceField(cfg, wall, goal=[2.0, -2.0], resolution=0.1, clearance=0.1, penalty=4.0)
+    start = np.array([-2.0, -2.0])
+    assert field(start) > np.linalg.norm(start - [2.0, -2.0]) + 4.0  # the detour, not the 4 m straight line
+    assert field.direction(start)[1] > 0.5  # head up, toward the gap
+    assert field(np.array([2.0, -2.0])) == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("mu", [0.0, 1.0])
+def test_orca_prediction_depends_on_mu(mu):
+    cfg = make_config("custom", **EMPTY)
+    pred = CrowdPredictor(cfg, np.zeros((0, 4)), 1, blind=np.zeros(0, int), tiles=1, spacing=30.0)
+    robot = np.linspace([-1.5, 0.0], [0.5, 0.0], 21)[None]  # the robot walks toward the human
+    vel = np.full((1, 20, 2), [1.0, 0.0]) * 0.5
+    args = ([[1.5, 0.0]], [[-0.5, 0.0]], [[-3.5, 0.0]], robot[:, :-1], vel)
+    pred.set_stiffness([0.5])
+    nominal = pred.predict(*map(np.asarray, args))
+    pred.set_stiffness([mu])
+    styled = pred.predict(*map(np.asarray, args))
+    pred.set_stiffness([0.5])
+    again = pred.predict(*map(np.asarray, args))
+    np.testing.assert_array_equal(nominal, again)  # the predictor is reset from the state each call
+    assert np.abs(styled - nominal).max() > 0.01
+
+
+def test_planner_avoids_a_head_on_human():
+    rec, _ = play("true", 0.0)
+    assert rec["outcome"] == "success", rec
+    assert rec["min_human_distance"] > 0.0
+    rec, _ = play("nominal", 0.0)
+    assert rec["collision_human"] == 0
+
+
+@pytest.mark.parametrize("mu,differ", [(0.0, True), (1.0, True), (0.5, False)])
+def test_true_and_nominal_differ_only_through_mu(mu, differ):
+    _, true_actions = play("true", mu)
+    _, nominal_actions = play("nominal", mu)
+    assert (true_actions != nominal_actions) is differ
+
+
+def test_bad_planner_config_names_the_field():
+    with pytest.raises(ValueError, match="planner.prediction='psychic'; allowed: per_candidate, shared"):
+        PlannerConfig(prediction="psychic").validate()
+    with pytest.raises(ValueError, match="planner.replan_every=30 must be <= planner.horizon=20"):
+        PlannerConfig(replan_every=30).validate()
+    with pytest.raises(ValueError, match="planner.discount=0 must be in"):
+        PlannerConfig(discount=0).validate()
+    with pytest.raises(ValueError, match="action_space='discrete'"):
+        MPCPlanner(make_config("train", action_space="continuous"), PlannerConfig())
