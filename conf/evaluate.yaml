@@ -12,7 +12,9 @@
 #
 # Every job writes records.csv, summary.json, tb/ (and videos/) to
 # outputs/eval/<sweep_name>/<variant>_<ablation>_<setting>_seed<seed>, single run or multirun alike,
-# so one sweep directory collects everything prism-report reads.
+# so one sweep directory collects everything prism-report reads. A directory holding another job's
+# results (another checkpoint, episodes, eval_seed, env) is refused unless overwrite=true; every job's
+# config is checked before anything is written.
 defaults:
   - env: train            # the evaluation setting: conf/env/*.yaml
   - _self_
@@ -34,6 +36,7 @@ device: cpu               # cpu | cuda | cuda:<i>
 max_batched_steps: 0      # safety cap; 0 = (ceil(episodes / num_envs) + 1) * (time limit steps + 1)
 num_threads: 1            # torch threads per job (null: torch's default; 1 is faster on a busy CPU)
 tensorboard: true         # summary scalars (and videos) in <job dir>/tb
+overwrite: false          # true: replace a job directory that holds another job's results (else refused)
 
 render: false             # true: top-down GIFs of the first render_options.episodes episodes
 render_options:
@@ -67,4 +70,5 @@ hydra:
     dir: ${outputs}/${sweep_name}
     subdir: ${job_name}
   job:
+    name: cli             # Hydra job name: the log file <job dir>/cli.log (as before the pre-flight moved hydra.main)
     chdir: false

@@ -5,7 +5,7 @@ import importlib
 
 import pytest
 
-MODULES = ["prism_rl.sim", "prism_rl.envs.crowd_nav", "prism_rl.gym_env", "prism_rl.hparams"]
+MODULES = ["prism_rl.sim", "prism_rl.envs.crowd_nav", "prism_rl.gym_env", "prism_rl.hparams", "prism_rl.validation"]
 
 
 @pytest.mark.parametrize("name", MODULES)

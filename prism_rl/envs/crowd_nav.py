@@ -16,6 +16,7 @@ from torchrl.envs import EnvBase
 
 from prism_rl import keys
 from prism_rl.sim import Scenario, SimConfig, World, make_config, sample_scenario
+from prism_rl.validation import ConfigError
 
 _OBS_FIELDS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar")
 _AGENT_FIELDS = ("position", "velocity", "valid", "id", "stiffness")
@@ -60,8 +61,14 @@ class CrowdNavEnv(EnvBase):
         scenarios: Sequence[Scenario] | None = None,
         **overrides,
     ):
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ConfigError(f"num_envs={num_envs!r} must be an integer >= 1")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ConfigError(f"seed={seed!r} must be null or an integer >= 0")
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ConfigError(f"device={device!r} unknown; allowed: cpu, cuda, cuda:<index>") from None
         self.config: SimConfig = make_config(setting, **overrides)
         if scenarios is not None:
             scenarios = list(scenarios)

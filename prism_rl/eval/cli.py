@@ -10,26 +10,32 @@ The job itself is :func:`prism_rl.eval.evaluate.evaluate`; ``prism-report`` is :
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from prism_rl import CONF_DIR
 
 __all__ = ["CONF_DIR", "eval_main"]
 
 
-def eval_main() -> None:
-    """``prism-eval``: one evaluation job per Hydra job (``-m`` for sweeps)."""
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import DictConfig, OmegaConf
-
+def _validate_eval(values: dict, job_dir: Path | None):
+    """The whole ``prism-eval`` config, and the job directory it would write (never another job's)."""
     from prism_rl.eval.config import EvaluateConfig
+    from prism_rl.eval.evaluate import check_job_dir
+
+    cfg = EvaluateConfig.from_dict(values)
+    if job_dir is not None:
+        check_job_dir(cfg, job_dir)
+    return cfg
+
+
+def eval_main(argv: list[str] | None = None) -> None:
+    """``prism-eval``: one evaluation job per Hydra job (``-m`` for sweeps); every job's config is
+    checked before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
     from prism_rl.eval.evaluate import evaluate
+    from prism_rl.launch import hydra_app
 
-    @hydra.main(config_path=str(CONF_DIR), config_name="evaluate", version_base=None)
-    def _main(dcfg: DictConfig) -> None:
-        cfg = EvaluateConfig.from_dict(OmegaConf.to_container(dcfg, resolve=True))  # fails before any work
-        evaluate(cfg, HydraConfig.get().runtime.output_dir, progress=True)
-
-    _main()
+    hydra_app("prism-eval", "evaluate", _validate_eval, lambda cfg, job_dir: evaluate(cfg, job_dir, progress=True),
+              argv)
 
 
 if __name__ == "__main__":  # pragma: no cover

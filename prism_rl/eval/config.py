@@ -6,10 +6,13 @@ validates a (Hydra) mapping before any work and names the offending field and th
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, check_name, from_mapping
 
 __all__ = [
     "POLICY_SOURCES",
@@ -43,22 +46,9 @@ CI_METHODS = ("hierarchical", "t")
 
 
 def check(cond: bool, message: str) -> None:
-    """``ValueError(message)`` unless ``cond``."""
+    """:class:`~prism_rl.validation.ConfigError` (a ``ValueError``) with ``message`` unless ``cond``."""
     if not cond:
-        raise ValueError(message)
-
-
-def from_mapping(cls, values: Mapping[str, Any] | None, prefix: str):
-    """``cls(**values)`` refusing unknown fields with a message that lists the known ones."""
-    values = dict(values or {})
-    known = [f.name for f in fields(cls)]
-    unknown = sorted(set(values) - set(known))
-    check(not unknown, f"{prefix}: unknown field(s) {unknown}; known fields: {', '.join(known)}")
-    return cls(**values)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+        raise ConfigError(message)
 
 
 @dataclass
@@ -78,12 +68,12 @@ class AblationConfig:
     shuffle_seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("alpha_value", "z_value"):
-            v = getattr(self, name)
-            check(isinstance(v, (int, float)) and not isinstance(v, bool),
-                  f"ablation.{name}={v!r} must be a number")
-        check(_is_int(self.shuffle_seed) and self.shuffle_seed >= 0,
-              f"ablation.shuffle_seed={self.shuffle_seed!r} must be an int >= 0")
+        self.validate()
+
+    def validate(self, prefix: str = "ablation.") -> None:
+        c = Checker(self, prefix).types()
+        c.nonnegative("shuffle_seed")
+        c.done()
 
 
 @dataclass
@@ -102,10 +92,12 @@ class GoalPolicyConfig:
     tolerance_fraction: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("heading_gain", "speed_cos_power", "tolerance_fraction"):
-            v = getattr(self, name)
-            check(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0,
-                  f"goal_policy.{name}={v!r} must be a number > 0")
+        self.validate()
+
+    def validate(self, prefix: str = "goal_policy.") -> None:
+        c = Checker(self, prefix).types()
+        c.positive("heading_gain", "speed_cos_power", "tolerance_fraction")
+        c.done()
 
 
 @dataclass
@@ -133,11 +125,14 @@ class RenderConfig:
     tensorboard: bool = True
 
     def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self, prefix: str = "render.") -> None:
+        c = Checker(self, prefix).types()
         for name in ("episodes", "every", "width", "height", "dpi"):
-            v = getattr(self, name)
-            check(_is_int(v) and v >= 1, f"render.{name}={v!r} must be an int >= 1")
-        check(isinstance(self.playback_speed, (int, float)) and self.playback_speed > 0,
-              f"render.playback_speed={self.playback_speed!r} must be a number > 0")
+            c.at_least(name, 1)
+        c.positive("playback_speed")
+        c.done()
 
 
 @dataclass
@@ -159,11 +154,15 @@ class CIConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        check(isinstance(self.level, (int, float)) and 0.0 < self.level < 1.0,
-              f"ci.level={self.level!r} must be in (0, 1)")
-        check(self.method in CI_METHODS, f"ci.method={self.method!r} unknown; allowed: {', '.join(CI_METHODS)}")
-        check(_is_int(self.bootstrap) and self.bootstrap >= 2, f"ci.bootstrap={self.bootstrap!r} must be an int >= 2")
-        check(_is_int(self.seed) and self.seed >= 0, f"ci.seed={self.seed!r} must be an int >= 0")
+        self.validate()
+
+    def validate(self, prefix: str = "ci.") -> None:
+        c = Checker(self, prefix).types()
+        c.in_range("level", 0.0, 1.0, lo_open=True, hi_open=True)
+        c.one_of("method", CI_METHODS)
+        c.at_least("bootstrap", 2)
+        c.nonnegative("seed")
+        c.done()
 
 
 @dataclass
@@ -198,14 +197,19 @@ class ReportConfig:
     def __post_init__(self) -> None:
         if isinstance(self.ci, Mapping):
             self.ci = from_mapping(CIConfig, self.ci, "ci")
-        check(_is_int(self.decimals) and 0 <= self.decimals <= 6, f"decimals={self.decimals!r} must be an int in [0, 6]")
-        for pair in self.differences:
-            check(isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(p, str) for p in pair),
-                  f"differences: {pair!r} must be a pair of method labels [a, b]")
-        check(_is_int(self.curve_points) and self.curve_points >= 2,
-              f"curve_points={self.curve_points!r} must be an int >= 2")
-        check(self.curve_band in ("minmax", "std"), f"curve_band={self.curve_band!r} unknown; allowed: minmax, std")
-        check(_is_int(self.dpi) and self.dpi >= 10, f"dpi={self.dpi!r} must be an int >= 10")
+        self.validate()
+
+    def validate(self, prefix: str = "") -> None:
+        c = Checker(self, prefix).types(skip=("ci",))
+        c.in_range("decimals", 0, 6)
+        c.require(all(isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(p, str) for p in pair)
+                      for pair in self.differences), "differences", "must be a list of method-label pairs [a, b]")
+        c.require(all(isinstance(t, str) for t in self.curve_tags), "curve_tags", "must be a list of strings")
+        c.at_least("curve_points", 2)
+        c.one_of("curve_band", ("minmax", "std"))
+        c.positive("figure_width", "figure_height")
+        c.at_least("dpi", 10)
+        c.done()
 
 
 @dataclass
@@ -262,51 +266,69 @@ class EvaluateConfig:
     render_options: RenderConfig = field(default_factory=RenderConfig)
     tensorboard: bool = True
     num_threads: int | None = 1
+    overwrite: bool = False
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "EvaluateConfig":
         """Validate a mapping (e.g. the resolved Hydra config; its path-building helper keys
         :data:`HELPER_KEYS` are ignored)."""
-        values = {k: v for k, v in dict(values).items() if k not in HELPER_KEYS}
+        values = dict(values)
+        c = Checker(None)
+        for name in ("sweep_name", "job_name"):  # they become directory names
+            if name in values:
+                problem = check_name(values[name])
+                if problem:
+                    c.fail(name, problem, values[name])
+        c.done()
+        values = {k: v for k, v in values.items() if k not in HELPER_KEYS}
         nested = {"goal_policy": GoalPolicyConfig, "ablation_options": AblationConfig, "render_options": RenderConfig}
         for name, klass in nested.items():
             if name in values and not isinstance(values[name], klass):
+                if not isinstance(values[name], Mapping):
+                    raise ConfigError(f"{name}={values[name]!r} must be a mapping of {klass.__name__} fields")
                 values[name] = from_mapping(klass, values[name], name)
         cfg = from_mapping(cls, values, "evaluate")
         cfg.validate()
         return cfg
 
     def validate(self) -> "EvaluateConfig":
-        check(self.variant in POLICY_SOURCES, f"variant={self.variant!r} unknown; allowed: {', '.join(POLICY_SOURCES)}")
-        check(self.ablation in ABLATIONS, f"ablation={self.ablation!r} unknown; allowed: {', '.join(ABLATIONS)}")
-        check(self.ablation == "none" or self.variant == "prism",
-              f"ablation={self.ablation!r} needs variant=prism (it edits PRISM's z / alpha), got variant={self.variant!r}")
-        check(_is_int(self.seed) and self.seed >= 0, f"seed={self.seed!r} must be an int >= 0")
-        check(_is_int(self.eval_seed) and self.eval_seed >= 0, f"eval_seed={self.eval_seed!r} must be an int >= 0")
-        check(_is_int(self.episodes) and self.episodes >= 1, f"episodes={self.episodes!r} must be an int >= 1")
-        check(_is_int(self.num_envs) and self.num_envs >= 1, f"num_envs={self.num_envs!r} must be an int >= 1")
-        check(_is_int(self.max_batched_steps) and self.max_batched_steps >= 0,
-              f"max_batched_steps={self.max_batched_steps!r} must be an int >= 0 (0: from the time limit)")
-        dev = str(self.device)
-        check(dev == "cpu" or dev.startswith("cuda"), f"device={dev!r} unknown; allowed: cpu, cuda, cuda:<index>")
-        check(isinstance(self.env, Mapping) and "setting" in self.env,
-              f"env must be a mapping with a 'setting' entry, got {self.env!r}")
-        check(isinstance(self.render, bool), f"render={self.render!r} must be true or false")
-        check(self.num_threads is None or (_is_int(self.num_threads) and self.num_threads >= 1),
-              f"num_threads={self.num_threads!r} must be null or an int >= 1")
+        """Every field, the env (as :class:`~prism_rl.sim.SimConfig`) and the files it names; one
+        :class:`~prism_rl.validation.ConfigError` lists every problem."""
+        from prism_rl.sim import config_from_mapping
+
+        c = Checker(self).types(skip=("goal_policy", "ablation_options", "render_options"))
+        c.one_of("variant", POLICY_SOURCES)
+        c.one_of("ablation", ABLATIONS)
+        if c.ok("variant", "ablation") and self.ablation != "none" and self.variant != "prism":
+            c.fail("ablation", f"needs variant=prism (it edits PRISM's z / alpha), got variant={self.variant!r}")
+        c.nonnegative("seed", "eval_seed", "max_batched_steps")
+        c.at_least("episodes", 1)
+        c.at_least("num_envs", 1)
+        c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
+                  "unknown; allowed: cpu, cuda, cuda:<index>")
+        c.require(self.num_threads is None or self.num_threads >= 1, "num_threads", "must be null or an integer >= 1")
+        if c.require("setting" in self.env, "env", "must be a mapping with a 'setting' entry"):
+            try:
+                config_from_mapping(self.env, "env.")
+            except UnknownFieldError:
+                raise
+            except ConfigError as err:
+                c.add(err)
         if self.variant in CHECKPOINT_VARIANTS:
             if self.checkpoint is None and self.checkpoint_template:
                 self.checkpoint = str(self.checkpoint_template)
-            check(self.checkpoint is not None,
-                  f"variant={self.variant} needs checkpoint=<path of a prism-train checkpoint> "
-                  f"(reference policies without one: {', '.join(BASELINE_POLICIES)})")
-            check(Path(self.checkpoint).is_file(), f"checkpoint={self.checkpoint!r}: no such file")
-        else:
-            check(self.checkpoint is None,
-                  f"variant={self.variant} is a reference policy and takes no checkpoint (got {self.checkpoint!r})")
+            if self.checkpoint is None:
+                c.fail("checkpoint", f"but variant={self.variant} needs checkpoint=<path of a prism-train checkpoint> "
+                                     f"(reference policies without one: {', '.join(BASELINE_POLICIES)})")
+            else:
+                c.require(Path(self.checkpoint).is_file(), "checkpoint", ": no such file")
+        elif c.ok("variant"):
+            c.require(self.checkpoint is None, "checkpoint",
+                      f"given, but variant={self.variant} is a reference policy and takes no checkpoint")
         if self.encoder_checkpoint is not None:
-            check(self.variant == "prism", "encoder_checkpoint is only read for variant=prism")
-            check(Path(self.encoder_checkpoint).is_file(), f"encoder_checkpoint={self.encoder_checkpoint!r}: no such file")
+            c.require(self.variant == "prism", "encoder_checkpoint", "is only read for variant=prism")
+            c.require(Path(self.encoder_checkpoint).is_file(), "encoder_checkpoint", ": no such file")
+        c.done()
         return self
 
     @property

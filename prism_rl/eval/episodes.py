@@ -270,27 +270,74 @@ def write_records_csv(path: str | os.PathLike, records: Iterable[Mapping[str, An
     return atomic_write_text(path, buf.getvalue())
 
 
+#: per-episode flags: exactly 0 or 1
+_FLAG_FIELDS = keys.EPISODE_OUTCOMES
+#: float fields that may hold NaN (no human in the episode)
+_NAN_FIELDS = ("min_human_distance",)
+#: columns every row must fill
+_REQUIRED_FIELDS = ("policy", "setting", "episode") + keys.EPISODE_OUTCOMES
+
+
 def read_records_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Records from a CSV written by :func:`write_records_csv` (typed: ints, floats, strings)."""
+    """Records from a CSV written by :func:`write_records_csv` (typed: ints, floats, strings).
+
+    Every row is checked: as many cells as the header, the required columns filled, integers and
+    0/1 outcome flags where expected, finite floats (NaN only in ``min_human_distance``).
+
+    Raises:
+        ValueError: naming the file, the row (line number) and the bad cell: a cut or otherwise
+            malformed file.
+    """
     path = Path(path)
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        missing = [name for name in ("policy", "setting", "episode") + keys.EPISODE_OUTCOMES
-                   if name not in (reader.fieldnames or [])]
+        header = reader.fieldnames or []
+        missing = [name for name in _REQUIRED_FIELDS if name not in header]
         if missing:
             raise ValueError(f"{path}: not a records file, column(s) {missing} missing")
         rows = []
-        for row in reader:
-            rec: dict[str, Any] = {}
-            for k, v in row.items():
-                if k in _INT_FIELDS:
-                    rec[k] = None if v == "" else int(float(v))
-                elif k in _FLOAT_FIELDS:
-                    rec[k] = float("nan") if v == "" else float(v)
-                else:
-                    rec[k] = v
-            rows.append(rec)
+        try:
+            for row in reader:
+                rows.append(_parse_record(row, len(header), f"{path}, line {reader.line_num}"))
+        except csv.Error as err:
+            raise ValueError(f"{path}, line {reader.line_num}: malformed CSV ({err})") from None
     return rows
+
+
+def _parse_record(row: Mapping[str | None, Any], width: int, where: str) -> dict[str, Any]:
+    if None in row or any(v is None for v in row.values()):
+        cells = width + len(row.get(None) or []) - sum(v is None for v in row.values())
+        raise ValueError(f"{where}: {cells} cells, the header has {width} (a cut or malformed file)")
+    rec: dict[str, Any] = {}
+    for k, v in row.items():
+        if v == "" and k in _REQUIRED_FIELDS:
+            raise ValueError(f"{where}: {k} is empty")
+        if k in _INT_FIELDS:
+            if v == "":
+                rec[k] = None
+                continue
+            try:
+                number = float(v)
+            except ValueError:
+                raise ValueError(f"{where}: {k}={v!r} is not an integer") from None
+            if not (math.isfinite(number) and number.is_integer()):
+                raise ValueError(f"{where}: {k}={v!r} is not an integer")
+            rec[k] = int(number)
+            if k in _FLAG_FIELDS and rec[k] not in (0, 1):
+                raise ValueError(f"{where}: {k}={v!r} must be 0 or 1")
+        elif k in _FLOAT_FIELDS:
+            if v == "":
+                rec[k] = float("nan")
+                continue
+            try:
+                rec[k] = float(v)
+            except ValueError:
+                raise ValueError(f"{where}: {k}={v!r} is not a number") from None
+            if not math.isfinite(rec[k]) and not (k in _NAN_FIELDS and math.isnan(rec[k])):
+                raise ValueError(f"{where}: {k}={v!r} must be finite")
+        else:
+            rec[k] = v
+    return rec
 
 
 def write_json(path: str | os.PathLike, payload: Mapping[str, Any]) -> Path:

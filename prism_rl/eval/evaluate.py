@@ -1,12 +1,19 @@
 """One evaluation job: a policy x a setting x the evaluation scenario list -> files in a job directory.
 
 ``<out_dir>/records.csv`` (one row per episode, :data:`~prism_rl.eval.episodes.RECORD_FIELDS`),
-``summary.json`` (Table 2 metrics, the resolved config, provenance, wall time),
-``tb/`` (TensorBoard: the summary as scalars, videos) and ``videos/episode_<k>.gif`` when rendering.
+``summary.json`` (Table 2 metrics, the resolved config, provenance, wall time, and ``job``: what
+identifies the job, see :func:`job_identity`), ``tb/`` (TensorBoard: the summary as scalars, videos)
+and ``videos/episode_<k>.gif`` when rendering.
+
+A job directory is never overwritten by another job: :func:`check_job_dir` refuses a directory whose
+results came from another checkpoint (or policy, seed, episodes, evaluation seed, env) unless
+``overwrite=true``; re-running the same job replaces its files.
 """
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,8 +25,69 @@ from prism_rl.eval.ablations import make_ablation
 from prism_rl.eval.config import CHECKPOINT_VARIANTS, EvaluateConfig, check
 from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize, write_json, write_records_csv
 from prism_rl.eval.policies import PolicyBundle, load_checkpoint_policy, merge_env_config, reference_policy
+from prism_rl.io import file_sha256
 
-__all__ = ["evaluate", "build_bundle"]
+__all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir"]
+
+#: the files of a job (replaced together)
+JOB_FILES = ("records.csv", "summary.json", "tb", "videos")
+
+
+def job_identity(cfg: EvaluateConfig) -> dict[str, Any]:
+    """What makes two jobs the same: method, training seed, evaluation seed and episodes, actions,
+    env overrides and the sha256 of the checkpoint file (``None`` for reference policies)."""
+    identity = {
+        "policy": cfg.method, "seed": cfg.seed, "eval_seed": cfg.eval_seed, "episodes": cfg.episodes,
+        "deterministic": cfg.deterministic, "env": {k: v for k, v in dict(cfg.env).items() if k != "name"},
+        "checkpoint_sha256": file_sha256(cfg.checkpoint) if cfg.checkpoint else None,
+    }
+    return json.loads(json.dumps(identity))  # as summary.json stores it (tuples become lists)
+
+
+def _short(identity: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(identity)
+    if out.get("checkpoint_sha256"):
+        out["checkpoint_sha256"] = out["checkpoint_sha256"][:12]
+    return out
+
+
+def check_job_dir(cfg: EvaluateConfig, out_dir: str | Path) -> dict[str, Any]:
+    """Refuse to write into ``out_dir`` if it holds another job's results; returns :func:`job_identity`.
+
+    Raises:
+        FileExistsError: ``out_dir`` holds ``records.csv`` / ``summary.json`` of a job with another
+            identity (the message names what differs), or ones without a readable identity, and
+            ``cfg.overwrite`` is false.
+    """
+    out_dir = Path(out_dir)
+    identity = job_identity(cfg)
+    present = [name for name in ("records.csv", "summary.json") if (out_dir / name).exists()]
+    if not present or cfg.overwrite:
+        return identity
+    try:
+        previous = json.loads((out_dir / "summary.json").read_text()).get("job")
+    except (OSError, ValueError, AttributeError):
+        previous = None
+    if previous == identity:
+        return identity
+    if not isinstance(previous, Mapping):
+        what = "results of an unknown job (no summary.json with a 'job' entry)"
+    else:
+        diff = sorted(k for k in set(identity) | set(previous) if identity.get(k) != previous.get(k))
+        what = ("results of another job: " + "; ".join(
+            f"{k} {_short(previous).get(k)!r} there, {_short(identity).get(k)!r} now" for k in diff))
+    raise FileExistsError(
+        f"{out_dir} already holds {what}. Nothing was overwritten: pass overwrite=true to replace them, or "
+        "write elsewhere (sweep_name=<name> or hydra.run.dir=<dir>)")
+
+
+def _clear_job_files(out_dir: Path) -> None:
+    for name in JOB_FILES:
+        path = out_dir / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        elif path.exists():
+            path.unlink()
 
 
 def build_bundle(cfg: EvaluateConfig) -> PolicyBundle:
@@ -56,6 +124,7 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
 
     cfg = cfg if isinstance(cfg, EvaluateConfig) else EvaluateConfig.from_dict(cfg)
     out_dir = Path(out_dir)
+    identity = check_job_dir(cfg, out_dir)
     t0 = time.perf_counter()
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
@@ -78,10 +147,11 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
     finally:
         env.close()
     summary = summarize(records)
+    _clear_job_files(out_dir)  # the same job's earlier files, or another's with overwrite=true
     write_records_csv(out_dir / "records.csv", records)
     result = {
         **meta, "metrics": summary, "num_envs": num_envs, "episodes": cfg.episodes,
-        "run_seconds": run_seconds, "policy_info": bundle.info, "config": cfg.to_dict(),
+        "run_seconds": run_seconds, "policy_info": bundle.info, "config": cfg.to_dict(), "job": identity,
     }
     writer = None
     try:

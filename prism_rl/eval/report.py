@@ -27,6 +27,7 @@ import io
 import json
 import math
 import re
+import warnings
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -39,8 +40,12 @@ from prism_rl.eval.episodes import TABLE2_METRICS, metric_terms, read_records_cs
 from prism_rl.io import atomic_write_bytes, atomic_write_text
 from prism_rl.eval.stats import Interval, interval
 
-__all__ = ["METHOD_LABELS", "METRIC_LABELS", "load_sweep", "table2_rows", "write_report", "learning_curves",
-           "find_training_runs", "main"]
+__all__ = ["METHOD_LABELS", "METRIC_LABELS", "EmptyJobWarning", "load_sweep", "table2_rows", "write_report",
+           "learning_curves", "find_training_runs", "main"]
+
+
+class EmptyJobWarning(UserWarning):
+    """An evaluation job whose ``records.csv`` holds no episode (left out of the report)."""
 
 #: Display names of method labels, in table order.
 METHOD_LABELS = {
@@ -85,9 +90,14 @@ def record_files(sweep_dir: Path) -> list[Path]:
 def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[dict]], list[dict]]:
     """Records grouped by ``(setting, policy, seed)`` and the jobs' ``summary.json`` contents.
 
+    A ``records.csv`` with a header and no rows (a job that recorded nothing) is left out with an
+    :class:`EmptyJobWarning`.
+
     Raises:
         FileNotFoundError: no ``records.csv`` under ``sweep_dir``.
-        ValueError: two jobs hold the same ``(setting, policy, seed)``, or a file mixes groups.
+        ValueError: a malformed ``records.csv`` (the file, line and cell: see
+            :func:`~prism_rl.eval.episodes.read_records_csv`) or ``summary.json``, two jobs holding
+            the same ``(setting, policy, seed)``, or a file mixing groups.
     """
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
@@ -101,6 +111,8 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
     for path in files:
         records = read_records_csv(path)
         if not records:
+            warnings.warn(f"{path}: no episode records (header only); this job is left out of the report",
+                          EmptyJobWarning, stacklevel=2)
             continue
         keys_ = {(r["setting"], r["policy"], int(r["seed"] if r["seed"] is not None else -1)) for r in records}
         check(len(keys_) == 1, f"{path} mixes (setting, policy, seed) groups {sorted(keys_)}")
@@ -110,9 +122,14 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
         where[key] = path
         summary_path = path.with_name("summary.json")
         if summary_path.is_file():
-            summary = json.loads(summary_path.read_text())
+            try:
+                summary = json.loads(summary_path.read_text())
+            except ValueError as err:
+                raise ValueError(f"{summary_path}: not valid JSON ({err})") from None
+            check(isinstance(summary, dict), f"{summary_path}: expected a JSON object, got {type(summary).__name__}")
             summary["_dir"] = str(path.parent)
             summaries.append(summary)
+    check(bool(groups), f"{sweep_dir}: every records.csv under it is empty (header only): nothing to report")
     return groups, summaries
 
 
@@ -454,9 +471,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--decimals", type=int, default=defaults.decimals)
     parser.add_argument("--no-curves", action="store_true", help="skip the learning curves")
     args = parser.parse_args(argv)
-    config = ReportConfig(ci=CIConfig(level=args.level, method=args.ci_method, bootstrap=args.bootstrap,
-                                      seed=args.seed), decimals=args.decimals)
-    out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves)
+    try:
+        config = ReportConfig(ci=CIConfig(level=args.level, method=args.ci_method, bootstrap=args.bootstrap,
+                                          seed=args.seed), decimals=args.decimals)
+        out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves)
+    except (ValueError, FileNotFoundError) as err:  # bad option, malformed records: no traceback, nothing written
+        parser.exit(2, f"prism-report: error: {err}\n")
     for name, path in out.items():
         print(f"{name}: {path}")
 

@@ -7,7 +7,12 @@ Units: metres, seconds, radians. Defaults follow the PRISM paper and HEIGHT (REF
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
+
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, unknown_fields
 
 #: setting name -> (human count range, box count range), both inclusive (paper section 4.1).
 SETTINGS: dict[str, dict[str, tuple[int, int]]] = {
@@ -131,51 +136,73 @@ class SimConfig:
     def max_boxes(self) -> int:
         return self.num_boxes[1]
 
-    def validate(self) -> "SimConfig":
-        """Check every field; raise ``ValueError`` naming the field and the allowed values."""
-        if self.setting not in SETTINGS and self.setting != "custom":
-            raise ValueError(
-                f"setting={self.setting!r} is unknown; valid settings: {', '.join(SETTINGS)} (or 'custom')"
-            )
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self, prefix: str = "") -> "SimConfig":
+        """Check every field (:mod:`prism_rl.validation`): types and finiteness from the annotations,
+        then ranges, ordered pairs and the rules between fields; raise one
+        :class:`~prism_rl.validation.ConfigError` naming each bad field, its value and what is allowed.
+        ``prefix`` is the config's path in messages (``"env."`` under ``prism-train``)."""
+        c = Checker(self, prefix)
+        c.types()
+        c.require(self.setting in SETTINGS or self.setting == "custom", "setting",
+                  f"is unknown; valid settings: {', '.join(SETTINGS)} (or 'custom')")
         for name in ("num_humans", "num_boxes"):
-            lo, hi = getattr(self, name)
-            if int(lo) != lo or int(hi) != hi:
-                raise ValueError(f"{name}={getattr(self, name)} must be a pair of integers (min, max)")
-            if lo < 0 or hi < 0:
-                raise ValueError(f"{name}={getattr(self, name)}: counts must be >= 0")
-            if lo > hi:
-                raise ValueError(f"{name}={getattr(self, name)}: min must be <= max")
-        if self.num_humans[1] > self.max_humans:
-            raise ValueError(
-                f"num_humans={self.num_humans}: max must be <= max_humans={self.max_humans} (the observation's K)"
-            )
-        if self.action_space not in ACTION_SPACES:
-            raise ValueError(f"action_space={self.action_space!r}; allowed: {', '.join(ACTION_SPACES)}")
-        positive = (
-            "arena_size", "dt", "time_limit", "robot_radius", "v_max", "w_max", "goal_tolerance",
-            "lidar_range", "human_radius", "human_max_speed", "box_side_mean", "box_side_min",
-            "tile_spacing", "stuck_window",
-        )
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)} must be > 0")
-        if self.lidar_rays < 1:
-            raise ValueError(f"lidar_rays={self.lidar_rays} must be >= 1")
-        if not 0.0 <= self.robot_visible_fraction <= 1.0:
-            raise ValueError(f"robot_visible_fraction={self.robot_visible_fraction} must be in [0, 1]")
-        lo, hi = self.stiffness_range
-        if not 0.0 <= lo <= hi <= 1.0:
-            raise ValueError(f"stiffness_range={self.stiffness_range} must satisfy 0 <= lo <= hi <= 1")
-        lo, hi = self.goal_distance
-        if not 0 < lo <= hi:
-            raise ValueError(f"goal_distance={self.goal_distance} must satisfy 0 < min <= max")
-        if self.tile_spacing < self.arena_size + 2 * self.wall_thickness + 1.0:
-            raise ValueError(
-                f"tile_spacing={self.tile_spacing} must exceed arena_size + 2 * wall_thickness + 1 "
-                "so tiled arenas never touch"
-            )
-        if len(self.action_dv) != 3 or len(self.action_dw) != 3:
-            raise ValueError("action_dv and action_dw must each hold 3 values (9 discrete actions)")
+            c.ordered(name, lo=0)
+        c.at_least("max_humans", 1)
+        if c.ok("num_humans", "max_humans"):
+            c.require(self.num_humans[1] <= self.max_humans, "num_humans",
+                      f"max must be <= max_humans={self.max_humans} (the observation's K)")
+        c.one_of("action_space", ACTION_SPACES)
+        c.positive("arena_size", "wall_thickness", "wall_height", "tile_spacing", "dt",
+                   "time_limit", "robot_radius", "robot_height", "v_max", "w_max", "goal_tolerance",
+                   "lidar_rays", "lidar_range", "box_side_mean", "box_height", "box_tries",
+                   "scenario_attempts", "human_radius", "human_height", "human_max_speed",
+                   "human_goal_tolerance", "stuck_window", "human_tries")
+        c.nonnegative("max_cached_shapes", "robot_box_clearance", "box_side_std", "box_resolution", "box_gap", "box_gap_halvings",
+                      "box_shrinks", "human_max_neighbors", "circle_radius", "circle_noise", "stuck_speed",
+                      "human_spawn_clearance", "human_box_clearance", "discomfort_dist", "discomfort_factor",
+                      "potential_factor", "potential_clip", "spin_penalty", "spin_penalty_cap", "back_penalty",
+                      "time_penalty", "intrusion_dist")
+        c.in_range("box_shrink", 0.0, 1.0, lo_open=True)
+        c.in_range("robot_visible_fraction", 0.0, 1.0)
+        c.ordered("stiffness_range", lo=0.0, hi=1.0)
+        c.ordered("goal_distance", lo=0.0, lo_open=True)
+        c.positive("box_side_min", "box_side_max")
+        # (aggressive mu = 0, cautious mu = 1): the cautious end is the larger one (paper eq. 5)
+        what = ("aggressive", "cautious")
+        c.ordered("time_horizon", lo=0.0, lo_open=True, what=what)
+        c.ordered("safety_buffer", lo=0.0, what=what)
+        c.ordered("neighbor_dist", lo=0.0, lo_open=True, what=what)
+        c.done()
+        # ---- rules between fields (every field is well typed and in range here)
+        half = self.arena_size / 2
+        c.require(self.box_side_min <= self.box_side_max, "box_side_min",
+                  f"must be <= box_side_max={self.box_side_max}")
+        c.require(self.box_side_min < self.arena_size, "box_side_min", f"must be < arena_size={self.arena_size}")
+        c.require(self.box_resolution <= self.box_side_min, "box_resolution",
+                  f"must be <= box_side_min={self.box_side_min} (sides are rounded to this grid)")
+        c.require(self.time_limit >= self.dt, "time_limit", f"must be >= dt={self.dt} (at least one step)")
+        c.require(self.stuck_window >= self.dt, "stuck_window", f"must be >= dt={self.dt}")
+        c.require(self.goal_tolerance < self.goal_distance[0], "goal_tolerance",
+                  f"must be < the smallest goal_distance={self.goal_distance[0]} (else every episode starts at "
+                  "its goal)")
+        free = half - self.robot_box_clearance - self.robot_radius  # half side of the robot's free square
+        c.require(free > 0, "robot_box_clearance",
+                  f"+ robot_radius={self.robot_radius} must be < arena_size / 2 = {half} (no room for the robot)")
+        if free > 0:
+            reach = round(2 * math.sqrt(2) * free, 3)
+            c.require(self.goal_distance[0] <= reach, "goal_distance",
+                      f"min must be <= {reach} m, the diagonal of the robot's free area in a {self.arena_size} m "
+                      "arena")
+        c.require(self.human_radius + self.human_box_clearance < half, "human_radius",
+                  f"+ human_box_clearance={self.human_box_clearance} must be < arena_size / 2 = {half}")
+        c.require(self.circle_radius < half, "circle_radius", f"must be < arena_size / 2 = {half}")
+        c.require(self.tile_spacing >= self.arena_size + 2 * self.wall_thickness + 1.0, "tile_spacing",
+                  f"must be >= arena_size + 2 * wall_thickness + 1 = {self.arena_size + 2 * self.wall_thickness + 1.0}"
+                  " so tiled arenas never touch")
+        c.done()
         return self
 
 
@@ -186,19 +213,25 @@ def make_config(setting: str = "train", **overrides) -> SimConfig:
         ValueError: unknown setting (the message lists the valid ones) or a bad field value.
         TypeError: an override that is not a ``SimConfig`` field (the message lists close names).
     """
-    if setting not in SETTINGS and setting != "custom":
-        raise ValueError(f"setting={setting!r} is unknown; valid settings: {', '.join(SETTINGS)} (or 'custom')")
-    names = {f.name for f in dataclasses.fields(SimConfig)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise TypeError(f"unknown env option(s) {unknown}; valid options: {', '.join(sorted(names))}")
+    unknown_fields(SimConfig, overrides, "", what="env option")
     values = dict(SETTINGS.get(setting, {}))
     values.update(overrides)
-    for name in ("num_humans", "num_boxes", "goal_distance", "stiffness_range", "time_horizon",
-                 "safety_buffer", "neighbor_dist", "action_dv", "action_dw"):
-        if name in values:
-            values[name] = tuple(values[name])
-    return SimConfig(setting=setting, **values).validate()
+    return SimConfig(setting=setting, **values)
+
+
+def config_from_mapping(env: Any, prefix: str = "env.") -> SimConfig:
+    """The validated ``SimConfig`` of a ``conf/env/*.yaml`` mapping (``setting`` plus overrides; a
+    ``name`` key is ignored). Errors name the fields under ``prefix`` (``env.dt=inf must be finite``)."""
+    if not isinstance(env, Mapping):
+        raise ConfigError(f"{prefix.rstrip('.')}={env!r} must be a mapping of SimConfig fields")
+    values = {k: v for k, v in env.items() if k != "name"}
+    setting = values.pop("setting", "train")
+    try:
+        return make_config(setting, **values)
+    except UnknownFieldError as err:
+        raise UnknownFieldError(str(err).replace("SimConfig: ", f"{prefix.rstrip('.')}: ", 1)) from None
+    except ConfigError as err:
+        raise err.prefixed(prefix) from None
 
 
 def lerp(pair: tuple[float, float], mu):
@@ -206,4 +239,4 @@ def lerp(pair: tuple[float, float], mu):
     return pair[0] + (pair[1] - pair[0]) * mu
 
 
-__all__ = ["SETTINGS", "ACTION_SPACES", "SimConfig", "make_config", "lerp"]
+__all__ = ["SETTINGS", "ACTION_SPACES", "SimConfig", "make_config", "config_from_mapping", "lerp"]

@@ -280,7 +280,7 @@ def test_make_env_from_yaml(tmp_path):
     [
         ({"setting": "crowded"}, "valid settings: train, less_crowded, more_crowded"),
         ({"num_humans": (-1, 3)}, "num_humans.*>= 0"),
-        ({"num_boxes": (5, 2)}, "num_boxes.*min must be <= max"),
+        ({"num_boxes": (5, 2)}, "num_boxes.*min <= max"),
         ({"num_humans": (5, 20)}, "max_humans"),
         ({"action_space": "joystick"}, "action_space.*discrete, continuous"),
         ({"lidar_rays": 0}, "lidar_rays"),

@@ -107,10 +107,10 @@ def test_tampered_checkpoint_is_refused(tmp_path):
     ({"variant": "height"}, "variant=height needs checkpoint=<path of a prism-train checkpoint>"),
     ({"variant": "height", "checkpoint": "/no/such.pt"}, "checkpoint='/no/such.pt': no such file"),
     ({"variant": "goal", "checkpoint": __file__}, "variant=goal is a reference policy and takes no checkpoint"),
-    ({"variant": "goal", "episodes": 0}, "episodes=0 must be an int >= 1"),
-    ({"variant": "goal", "render_options": {"every": 0}}, "render.every=0 must be an int >= 1"),
+    ({"variant": "goal", "episodes": 0}, "episodes=0 must be an integer >= 1"),
+    ({"variant": "goal", "render_options": {"every": 0}}, "render.every=0 must be an integer >= 1"),
     ({"variant": "goal", "colour": 1}, "evaluate: unknown field(s) ['colour']"),
-    ({"variant": "goal", "env": {"num_humans": [0, 1]}}, "env must be a mapping with a 'setting' entry"),
+    ({"variant": "goal", "env": {"num_humans": [0, 1]}}, "env={'num_humans': [0, 1]} must be a mapping with a 'setting' entry"),
 ])
 def test_bad_config_fails_before_any_work(values, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")
@@ -124,3 +124,28 @@ def test_reference_policy_and_unknown_env_option(tmp_path):
     assert not math.isnan(out["metrics"]["success"])
     with pytest.raises(TypeError, match=r"unknown env option\(s\) \['lidar_beams'\]"):
         evaluate(_cfg(variant="goal", env={"setting": "train", "lidar_beams": 10}), tmp_path / "bad")
+
+
+def test_another_checkpoint_never_overwrites_a_job(checkpoints, tmp_path):
+    from prism_rl.io import file_sha256
+    from prism_rl.train.checkpoint import load_policy_checkpoint as load_checkpoint, save_checkpoint, slim_payload
+
+    h = checkpoints["height"]
+    other = save_checkpoint(tmp_path / "other.pt", slim_payload(load_checkpoint(h)))  # same policy, another file
+    job = tmp_path / "job"
+    evaluate(_cfg(variant="height", checkpoint=str(h)), job)
+    before = (job / "records.csv").read_bytes()
+    evaluate(_cfg(variant="height", checkpoint=str(h)), job)  # the same job again replaces its own files
+    assert (job / "records.csv").read_bytes() == before
+    with pytest.raises(FileExistsError, match=rf"checkpoint_sha256 '{file_sha256(h)[:12]}' there, "
+                                              rf"'{file_sha256(other)[:12]}' now\. Nothing was overwritten: "
+                                              "pass overwrite=true"):
+        evaluate(_cfg(variant="height", checkpoint=str(other)), job)
+    with pytest.raises(FileExistsError, match="episodes 4 there, 3 now"):
+        evaluate(_cfg(variant="height", checkpoint=str(h), episodes=3), job)
+    assert (job / "records.csv").read_bytes() == before
+    evaluate(_cfg(variant="height", checkpoint=str(other), overwrite=True), job)
+    assert json.loads((job / "summary.json").read_text())["job"]["checkpoint_sha256"] == file_sha256(other)
+    (job / "summary.json").unlink()  # records without a summary: of an unknown job
+    with pytest.raises(FileExistsError, match="results of an unknown job"):
+        evaluate(_cfg(variant="height", checkpoint=str(other)), job)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -123,3 +124,50 @@ def test_learning_curves_from_tensorboard(sweep, tmp_path):
     out = write_report(sweep, tmp_path / "rep", config=ReportConfig(ci=CIConfig(bootstrap=100)),
                        run_dirs=[tmp_path / "runs"])
     assert out["curves"].is_file()
+
+
+def _corrupt(sweep, edit):
+    path = sweep / "prism_train_seed1" / "records.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text(edit(lines))
+    return path
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda lines: "".join(lines)[:-25], r"line 11: 12 cells, the header has 18 \(a cut or malformed file\)"),
+    (lambda lines: "".join(lines[:2] + [lines[2].replace(",1,0,0,0,", ",nan,0,0,0,")] + lines[3:]),
+     r"line 3: success='nan' is not an integer"),
+    (lambda lines: "".join(lines[:2] + [lines[2].replace(",1,0,0,0,", ",2,0,0,0,")] + lines[3:]),
+     r"line 3: success='2' must be 0 or 1"),
+    (lambda lines: "".join(lines[:2] + [lines[2].replace("train,prism,", "train,extra,prism,")] + lines[3:]),
+     r"line 3: 19 cells, the header has 18"),
+    (lambda lines: "".join(lines[:2] + [lines[2].replace(",11.0,", ",abc,", 1)] + lines[3:]),
+     r"line 3: nav_time='abc' is not a number"),
+])
+def test_malformed_records_are_refused_naming_file_and_line(sweep, edit, message, capsys):
+    from prism_rl.eval.report import main as report_main
+
+    path = _corrupt(sweep, edit)
+    with pytest.raises(ValueError, match=re.escape(str(path)) + ", " + message):
+        load_sweep(sweep)
+    with pytest.raises(SystemExit) as exit_info:  # the command: a message, no traceback, nothing written
+        report_main([str(sweep), "--no-curves"])
+    assert exit_info.value.code == 2
+    assert f"prism-report: error: {path}, line" in capsys.readouterr().err
+    assert not (sweep / "report").exists()
+
+
+def test_header_only_job_is_left_out_with_a_warning(sweep):
+    from prism_rl.eval.report import EmptyJobWarning
+
+    path = _corrupt(sweep, lambda lines: lines[0])
+    with pytest.warns(EmptyJobWarning, match=re.escape(f"{path}: no episode records (header only)")):
+        groups, _ = load_sweep(sweep)
+    assert ("train", "prism", 1) not in groups and ("train", "prism", 0) in groups
+
+
+def test_malformed_summary_is_refused(sweep):
+    path = sweep / "prism_train_seed1" / "summary.json"
+    path.write_text('{"policy": "prism", ')
+    with pytest.raises(ValueError, match=re.escape(f"{path}: not valid JSON")):
+        load_sweep(sweep)

@@ -1,0 +1,217 @@
+"""Hydra entry points that refuse a bad config before anything is written.
+
+Hydra creates a job's directory (``.hydra/``, ``<job>.log``) before it calls the task, so a config
+checked inside the task is checked too late: a refused run would leave a directory behind (and a
+bad ``run_name`` could already have written outside the run folder). :func:`hydra_app` therefore runs
+in two steps:
+
+1. **pre-flight**, before Hydra starts: the command line is parsed with Hydra's own parser, every
+   job's config is composed the way Hydra will compose it (``-m`` sweeps expanded as Hydra's basic
+   sweeper does) and checked by ``validate(values, job_dir)``; the first problem is printed (with
+   the job's overrides in a sweep) and the process exits with status 2. Nothing is written.
+2. **the job**, inside Hydra: ``validate`` runs again (cheap), then ``task``. When either raises
+   while the job directory holds nothing but what Hydra itself put there, those files are removed,
+   then the job directory, then the parent folders that did not exist before the pre-flight.
+
+Commands that only print (``--help``, ``--cfg``, ``--info``, shell completion), a changed config
+path (``-cp``, ``-cd``) and other sweepers than Hydra's basic one skip the pre-flight; the job's own
+check and clean-up still apply.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from prism_rl import CONF_DIR
+
+__all__ = ["hydra_app", "preflight", "job_configs", "remove_hydra_files", "remove_failed_sweeps", "HYDRA_FILES"]
+
+#: what Hydra writes into ``<job dir>/.hydra`` before it calls the task
+HYDRA_FILES = ("config.yaml", "hydra.yaml", "overrides.yaml")
+BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+
+#: job or sweep directory -> the nearest ancestor that existed before the pre-flight (clean-up stops there)
+_EXISTING_ANCESTOR: dict[str, str] = {}
+#: sweep directories of the pre-flight's multirun
+_SWEEP_DIRS: list[Path] = []
+
+
+def _nearest_existing(path: Path) -> Path:
+    path = path.absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _job_dir(cfg, multirun: bool) -> Path | None:
+    from omegaconf import OmegaConf
+
+    try:
+        if multirun:
+            return Path(str(OmegaConf.select(cfg, "hydra.sweep.dir"))) / str(OmegaConf.select(cfg, "hydra.sweep.subdir"))
+        return Path(str(OmegaConf.select(cfg, "hydra.run.dir")))
+    except Exception:  # an interpolation only Hydra's launcher can resolve (e.g. ${hydra.job.num})
+        return None
+
+
+def job_configs(config_name: str, overrides: Sequence[str], multirun: bool, config_dir: str | Path = CONF_DIR):
+    """Yield ``(job overrides, resolved task config dict, job dir or None)`` for every job Hydra would run.
+
+    Raises Hydra's own errors (unknown config group option, bad override syntax, ...)."""
+    from hydra import compose, initialize_config_dir
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf, open_dict
+
+    overrides = list(overrides)
+    with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+        jobs = [overrides]
+        if multirun:
+            base = compose(config_name, overrides=[o for o in overrides if not _is_sweep(o)], return_hydra_config=True)
+            if OmegaConf.select(base, "hydra.sweeper._target_") != BASIC_SWEEPER:
+                return
+            params = OmegaConf.select(base, "hydra.sweeper.params") or {}
+            arguments = [f"{k}={v}" for k, v in params.items()] + overrides
+            parsed = OverridesParser.create().parse_overrides(arguments)
+            jobs = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+        for job in jobs:
+            cfg = compose(config_name, overrides=list(job), return_hydra_config=True)
+            job_dir = _job_dir(cfg, multirun)
+            if multirun:
+                sweep = Path(str(OmegaConf.select(cfg, "hydra.sweep.dir"))).absolute()
+                if sweep not in _SWEEP_DIRS:
+                    _EXISTING_ANCESTOR[str(sweep)] = str(_nearest_existing(sweep))
+                    _SWEEP_DIRS.append(sweep)
+            with open_dict(cfg):
+                del cfg["hydra"]
+            yield list(job), OmegaConf.to_container(cfg, resolve=True), job_dir
+
+
+def _is_sweep(override: str) -> bool:
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        return OverridesParser.create().parse_override(override).is_sweep_override()
+    except Exception:
+        return False
+
+
+def preflight(prog: str, config_name: str, validate: Callable[[dict, Path | None], Any],
+              argv: Sequence[str] | None = None) -> None:
+    """Step 1 of :func:`hydra_app`: check every job of ``argv`` before Hydra runs; exit 2 on a problem."""
+    from hydra._internal.utils import get_args_parser
+
+    args, _ = get_args_parser().parse_known_args(list(sys.argv[1:] if argv is None else argv))
+    if (args.help or args.hydra_help or args.cfg or args.info or args.shell_completion or args.config_path
+            or args.config_dir or args.experimental_rerun):
+        return
+    config_name = args.config_name or config_name
+    try:
+        for job, values, job_dir in job_configs(config_name, args.overrides, args.multirun):
+            if job_dir is not None:
+                _EXISTING_ANCESTOR[str(job_dir.absolute())] = str(_nearest_existing(job_dir))
+            try:
+                validate(values, job_dir)
+            except (ValueError, TypeError, FileNotFoundError, FileExistsError) as err:
+                where = f" (job {' '.join(job)})" if args.multirun and job else ""
+                _refuse(prog, f"{err}{where}")
+    except Exception as err:  # Hydra's own composition errors: reported before it writes a sweep dir
+        from hydra.errors import HydraException
+        from omegaconf.errors import OmegaConfBaseException
+
+        if isinstance(err, (HydraException, OmegaConfBaseException)):
+            _refuse(prog, str(err))
+        raise
+
+
+def _refuse(prog: str, message: str) -> None:
+    print(f"{prog}: error: {message}\n(nothing was written)", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def remove_hydra_files(job_dir: str | os.PathLike, log_name: str) -> bool:
+    """Remove what Hydra wrote into ``job_dir`` (``.hydra/`` and ``log_name``) and the directory itself,
+    with the parents the pre-flight saw missing, if that is all it holds. Returns whether it did."""
+    job_dir = Path(job_dir).absolute()
+    if not job_dir.is_dir():
+        return False
+    hydra = job_dir / ".hydra"
+    if not set(os.listdir(job_dir)) <= {".hydra", log_name}:
+        return False
+    if hydra.is_dir() and not set(os.listdir(hydra)) <= set(HYDRA_FILES):
+        return False
+    for name in HYDRA_FILES:
+        (hydra / name).unlink(missing_ok=True)
+    if hydra.is_dir():
+        hydra.rmdir()
+    (job_dir / log_name).unlink(missing_ok=True)
+    job_dir.rmdir()
+    _remove_empty_parents(job_dir)
+    return True
+
+
+def _remove_empty_parents(path: Path) -> None:
+    """Remove ``path``'s empty parents that did not exist before the pre-flight (none when unknown)."""
+    stop = Path(_EXISTING_ANCESTOR.get(str(path), path.parent))
+    parent = path.parent
+    while len(parent.parts) > len(stop.parts) and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        parent = parent.parent
+
+
+def remove_failed_sweeps() -> None:
+    """After a failed multirun: remove each sweep directory that holds nothing but Hydra's
+    ``multirun.yaml`` and did not exist before the pre-flight."""
+    for sweep in _SWEEP_DIRS:
+        if str(sweep) == _EXISTING_ANCESTOR.get(str(sweep)) or not sweep.is_dir():
+            continue
+        if set(os.listdir(sweep)) <= {"multirun.yaml"}:
+            (sweep / "multirun.yaml").unlink(missing_ok=True)
+            sweep.rmdir()
+            _remove_empty_parents(sweep)
+
+
+def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None], Any],
+              task: Callable[[Any, Path], Any], argv: Sequence[str] | None = None) -> None:
+    """Run ``task(validate(values, job_dir), job_dir)`` for every Hydra job of ``conf/<config_name>.yaml``.
+
+    Args:
+        prog: the command's name in error messages (``prism-train``).
+        config_name: the primary config under ``conf/``.
+        validate: ``(resolved config dict without the hydra node, job dir or None) -> config``; raises
+            ``ValueError`` / ``TypeError`` / ``FileExistsError`` / ``FileNotFoundError`` naming the field.
+        task: runs one job.
+        argv: the command line (default ``sys.argv[1:]``).
+    """
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import DictConfig, OmegaConf
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    preflight(prog, config_name, validate, argv)
+
+    @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base=None)
+    def _job(dcfg: DictConfig) -> Any:
+        hc = HydraConfig.get()
+        job_dir = Path(hc.runtime.output_dir)
+        try:
+            cfg = validate(OmegaConf.to_container(dcfg, resolve=True), job_dir)
+            return task(cfg, job_dir)
+        except BaseException:
+            remove_hydra_files(job_dir, f"{hc.job.name}.log")
+            raise
+
+    saved = sys.argv
+    sys.argv = [saved[0], *argv]
+    try:
+        _job()
+    except BaseException:
+        remove_failed_sweeps()
+        raise
+    finally:
+        sys.argv = saved
+        _SWEEP_DIRS.clear()

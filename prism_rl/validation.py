@@ -1,0 +1,363 @@
+"""One validation layer for every config dataclass of prism-rl (plain Python, no torch).
+
+Every config (``SimConfig``, the trainers' configs, ``EvaluateConfig``, ...) validates itself the
+same way, as a whole, before anything is built or written:
+
+1. **types**, read from the dataclass annotations (:meth:`Checker.types`): ``int`` fields take
+   integers (an integral float such as Hydra's ``2e8`` becomes an int), ``float`` fields take finite
+   numbers (NaN and infinities are refused everywhere), ``bool`` fields take ``true``/``false`` only,
+   ``tuple[float, float]`` fields take a list of exactly two finite numbers, ``X | None`` takes null;
+2. **ranges, choices, ordered pairs and cross-field rules**, written in each config's ``validate``
+   with the :class:`Checker` helpers.
+
+All problems of one phase are reported together in one :class:`ConfigError`; each line names the
+field (with its dotted path, e.g. ``env.dt``), the value given and what is allowed.
+
+Examples:
+    >>> from dataclasses import dataclass
+    >>> @dataclass
+    ... class Demo:
+    ...     lr: float = 1e-3
+    ...     steps: int = 10
+    ...     span: tuple[float, float] = (0.0, 1.0)
+    ...     def validate(self):
+    ...         c = Checker(self, prefix="demo.")
+    ...         c.types()
+    ...         c.positive("lr", "steps")
+    ...         c.ordered("span", lo=0.0)
+    ...         c.done()
+    >>> Demo(lr="abc").validate()
+    Traceback (most recent call last):
+    ...
+    prism_rl.validation.ConfigError: demo.lr='abc' must be a finite number
+    >>> Demo(span=[3, 1], steps=0).validate()
+    Traceback (most recent call last):
+    ...
+    prism_rl.validation.ConfigError: 2 bad config values:
+      demo.steps=0 must be an integer > 0
+      demo.span=(3.0, 1.0) must be a pair (min, max) with min >= 0.0 and min <= max
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import types
+import typing
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+__all__ = [
+    "ConfigError",
+    "UnknownFieldError",
+    "Checker",
+    "check_name",
+    "coerce",
+    "from_mapping",
+    "unknown_fields",
+]
+
+
+class ConfigError(ValueError):
+    """Bad config values. ``problems`` holds one line per value, each starting with the field's name.
+
+    A ``ValueError``, so callers that caught ``ValueError`` keep working.
+    """
+
+    def __init__(self, problems: str | Sequence[str]):
+        self.problems = [problems] if isinstance(problems, str) else list(problems)
+        if len(self.problems) == 1:
+            text = self.problems[0]
+        else:
+            text = f"{len(self.problems)} bad config values:\n" + "\n".join(f"  {p}" for p in self.problems)
+        super().__init__(text)
+
+    def prefixed(self, prefix: str) -> "ConfigError":
+        """The same error with every field name under ``prefix`` (``dt`` -> ``env.dt``)."""
+        return type(self)([prefix + p for p in self.problems])
+
+
+class UnknownFieldError(ConfigError, TypeError):
+    """A config key that is not a field (also a ``TypeError``, like an unexpected keyword argument)."""
+
+
+def unknown_fields(cls, values: Mapping[str, Any], prefix: str, what: str = "field") -> None:
+    """Raise :class:`UnknownFieldError` if ``values`` has keys that are not fields of ``cls``.
+
+    The message lists the unknown keys, the close matches and every known field.
+    """
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(values) - set(known), key=str)
+    if unknown:
+        import difflib
+
+        close = list(dict.fromkeys(m for u in unknown for m in difflib.get_close_matches(str(u), known, n=2)))
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        where = prefix.rstrip(".") or cls.__name__
+        raise UnknownFieldError(f"{where}: unknown {what}(s) {unknown}{hint}; known {what}s: {', '.join(known)}")
+
+
+def from_mapping(cls, values: Mapping[str, Any] | None, prefix: str = "", what: str = "field"):
+    """``cls(**values)`` after refusing unknown keys (:func:`unknown_fields`)."""
+    values = dict(values or {})
+    unknown_fields(cls, values, prefix, what)
+    return cls(**values)
+
+
+# ================================================================================= types
+class _Bad(Exception):
+    """Internal: a value does not fit its annotation (the text says what is allowed)."""
+
+
+def _describe(tp) -> str:
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is bool:
+        return "true or false"
+    if tp is int:
+        return "an integer"
+    if tp is float:
+        return "a finite number"
+    if tp is str:
+        return "a string"
+    if origin in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        text = " or ".join(_describe(a) for a in inner)
+        return f"null or {text}" if type(None) in args else text
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {_plural(args[0])}"
+        if len(set(args)) == 1:
+            return f"a list of {len(args)} {_plural(args[0])}"
+        return f"a list [{', '.join(_describe(a) for a in args)}]"
+    if tp in (dict, Mapping) or origin in (dict, Mapping):
+        return "a mapping"
+    if tp is list or origin is list:
+        return "a list"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _plural(tp) -> str:
+    return {int: "integers", float: "finite numbers", str: "strings", bool: "booleans"}.get(tp, _describe(tp))
+
+
+def coerce(value: Any, tp: Any) -> Any:
+    """``value`` converted to annotation ``tp`` (see the module docstring), or ``_Bad``.
+
+    Unknown annotations (classes, ``Any``) pass the value through unchanged.
+    """
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if tp is Any or tp is object:
+        return value
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        raise _Bad(f"must be {_describe(tp)}")
+    if tp is int:
+        if isinstance(value, bool):
+            raise _Bad("must be an integer")
+        if isinstance(value, int):
+            return int(value)
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            return int(value)
+        raise _Bad("must be an integer")
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise _Bad("must be a finite number")
+        if not math.isfinite(value):
+            raise _Bad("must be finite")
+        return float(value)
+    if tp is str:
+        if isinstance(value, str):
+            return value
+        if isinstance(value, int) and not isinstance(value, bool):
+            return str(value)
+        raise _Bad("must be a string")
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        for a in inner:
+            try:
+                return coerce(value, a)
+            except _Bad:
+                continue
+        raise _Bad(f"must be {_describe(tp)}")
+    if origin is tuple:
+        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
+            raise _Bad(f"must be {_describe(tp)}")
+        items = list(value)
+        if len(args) == 2 and args[1] is Ellipsis:
+            kinds = [args[0]] * len(items)
+        else:
+            if len(items) != len(args):
+                raise _Bad(f"must be {_describe(tp)}")
+            kinds = list(args)
+        try:
+            return tuple(coerce(v, k) for v, k in zip(items, kinds))
+        except _Bad:
+            raise _Bad(f"must be {_describe(tp)}") from None
+    if tp in (dict, Mapping) or origin in (dict, Mapping):
+        if isinstance(value, Mapping):
+            return dict(value)
+        raise _Bad("must be a mapping")
+    if tp is list or origin is list:
+        if isinstance(value, (list, tuple)):
+            return list(value)
+        raise _Bad("must be a list")
+    return value
+
+
+_HINTS: dict[type, dict[str, Any]] = {}
+
+
+def _hints(cls) -> dict[str, Any]:
+    if cls not in _HINTS:
+        try:
+            _HINTS[cls] = typing.get_type_hints(cls)
+        except Exception:  # an annotation that cannot be resolved at run time: no type check for it
+            _HINTS[cls] = {}
+    return _HINTS[cls]
+
+
+# =============================================================================== checker
+def _fmt_bound(v) -> str:
+    return repr(v) if isinstance(v, str) else f"{v}"
+
+
+class Checker:
+    """Collects the problems of one config object; :meth:`done` raises them as one :class:`ConfigError`.
+
+    Args:
+        obj: the dataclass instance to check (the type phase writes converted values back to it).
+        prefix: dotted path of ``obj`` in the user's config (``"env."``, ``"ppo."``), used in messages.
+    """
+
+    def __init__(self, obj: Any, prefix: str = ""):
+        self.obj = obj
+        self.prefix = prefix
+        self.problems: list[str] = []
+        self._bad: set[str] = set()
+
+    # ------------------------------------------------------------------ basics
+    def value(self, name: str) -> Any:
+        return getattr(self.obj, name)
+
+    def fail(self, name: str, allowed: str, value: Any = dataclasses.MISSING) -> None:
+        """Record ``<prefix><name>=<value> <allowed>`` (once per field)."""
+        if name in self._bad:
+            return
+        self._bad.add(name)
+        value = self.value(name) if value is dataclasses.MISSING else value
+        sep = "" if allowed[:1] in (":", ",", ";") else " "
+        self.problems.append(f"{self.prefix}{name}={value!r}{sep}{allowed}")
+
+    def require(self, cond: bool, name: str, allowed: str) -> bool:
+        """``fail(name, allowed)`` unless ``cond`` (skipped when ``name`` already failed)."""
+        if name in self._bad:
+            return False
+        if not cond:
+            self.fail(name, allowed)
+        return bool(cond)
+
+    def add(self, error: ConfigError, prefix: str = "") -> None:
+        """Take over the problems of a nested config's error (their names get ``prefix``)."""
+        self.problems.extend(self.prefix + prefix + p for p in error.problems)
+
+    def nested(self, name: str) -> None:
+        """Validate the dataclass in field ``name`` (its ``validate(prefix=...)``), collecting its problems."""
+        sub = self.value(name)
+        try:
+            sub.validate(prefix=f"{self.prefix}{name}.")
+        except ConfigError as err:
+            self.problems.extend(err.problems)
+            self._bad.add(name)
+
+    def ok(self, *names: str) -> bool:
+        """No problem recorded yet for any of ``names``."""
+        return not any(n in self._bad for n in names)
+
+    def done(self) -> None:
+        """Raise every recorded problem at once."""
+        if self.problems:
+            raise ConfigError(self.problems)
+
+    # ------------------------------------------------------------------- types
+    def types(self, skip: Iterable[str] = ()) -> "Checker":
+        """Check (and convert) every field against its annotation; raises at once on any problem,
+        so the range rules that follow always see well-typed values."""
+        skip = set(skip)
+        hints = _hints(type(self.obj))
+        for f in dataclasses.fields(self.obj):
+            if f.name in skip or f.name not in hints:
+                continue
+            try:
+                setattr(self.obj, f.name, coerce(getattr(self.obj, f.name), hints[f.name]))
+            except _Bad as bad:
+                self.fail(f.name, str(bad))
+        self.done()
+        return self
+
+    # ------------------------------------------------------------------- rules
+    @staticmethod
+    def _kind(v) -> str:
+        return "an integer " if isinstance(v, int) and not isinstance(v, bool) else ""
+
+    def positive(self, *names: str) -> None:
+        for n in names:
+            v = self.value(n)
+            self.require(v > 0, n, f"must be {self._kind(v)}> 0")
+
+    def nonnegative(self, *names: str) -> None:
+        for n in names:
+            v = self.value(n)
+            self.require(v >= 0, n, f"must be {self._kind(v)}>= 0")
+
+    def at_least(self, name: str, lo: float) -> None:
+        v = self.value(name)
+        self.require(v >= lo, name, f"must be {self._kind(v)}>= {lo}")
+
+    def in_range(self, name: str, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> None:
+        v = self.value(name)
+        ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+        self.require(ok, name, f"must be in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}")
+
+    def one_of(self, name: str, choices: Sequence[Any]) -> None:
+        self.require(self.value(name) in choices, name,
+                     f"unknown; allowed: {', '.join(_fmt_bound(c) if not isinstance(c, str) else c for c in choices)}")
+
+    def ordered(self, name: str, *, lo: float | None = None, hi: float | None = None,
+                lo_open: bool = False, strict: bool = False, what: tuple[str, str] = ("min", "max")) -> None:
+        """A pair ``(a, b)`` with ``a <= b`` (``a < b`` if ``strict``) and both within ``[lo, hi]``
+        (``(lo, hi]`` if ``lo_open``); ``what`` names the two entries in the message."""
+        a, b = self.value(name)
+        first, second = what
+        ok = a < b if strict else a <= b
+        parts = []
+        if lo is not None:
+            ok = ok and (a > lo if lo_open else a >= lo)
+            parts.append(f"{first} {'>' if lo_open else '>='} {lo}")
+        if hi is not None:
+            ok = ok and b <= hi
+            parts.append(f"{second} <= {hi}")
+        parts.append(f"{first} {'<' if strict else '<='} {second}")
+        self.require(ok, name, f"must be a pair ({first}, {second}) with {' and '.join(parts)}")
+
+    def name(self, name: str) -> None:
+        """A file or directory name: non-empty, no path separator, not ``.`` or ``..``."""
+        v = self.value(name)
+        problem = check_name(v)
+        if problem:
+            self.fail(name, problem)
+
+
+_BAD_NAME = re.compile(r"[/\\\x00]")
+
+
+def check_name(value: Any) -> str | None:
+    """Why ``value`` is not a safe single path component (``None`` when it is)."""
+    if not isinstance(value, str) or not value.strip():
+        return "must be a non-empty name"
+    if value in (".", "..") or _BAD_NAME.search(value):
+        return "must be a plain name (no '/', '\\', and not '.' or '..')"
+    return None

@@ -1,0 +1,163 @@
+"""Bad input, table-driven: every bad value fails at once with a message naming the field and what is
+allowed, and a refused command leaves no file behind (:mod:`prism_rl.validation`, :mod:`prism_rl.launch`)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from prism_rl.validation import ConfigError
+
+NAN, INF = math.nan, math.inf
+
+#: ``CrowdNavEnv(**kwargs)`` / ``make_config(**kwargs)``: (kwargs, the message must contain)
+ENV_CASES = [
+    ({"dt": INF}, "dt=inf must be finite"),
+    ({"dt": NAN}, "dt=nan must be finite"),
+    ({"dt": 0.0}, "dt=0.0 must be > 0"),
+    ({"dt": "abc"}, "dt='abc' must be a finite number"),
+    ({"dt": True}, "dt=True must be a finite number"),
+    ({"time_limit": 0.05}, "time_limit=0.05 must be >= dt=0.1"),
+    ({"reward_collision": NAN}, "reward_collision=nan must be finite"),
+    ({"reward_goal": -INF}, "reward_goal=-inf must be finite"),
+    ({"time_horizon": (10, 2)}, "time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0.0"),
+    ({"time_horizon": (0, 2)}, "time_horizon=(0.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0.0"),
+    ({"safety_buffer": (-1, -1)}, "safety_buffer=(-1.0, -1.0) must be a pair (aggressive, cautious) with aggressive >= 0.0"),
+    ({"neighbor_dist": (NAN, NAN)}, "neighbor_dist=(nan, nan) must be a list of 2 finite numbers"),
+    ({"neighbor_dist": (5,)}, "neighbor_dist=(5,) must be a list of 2 finite numbers"),
+    ({"stiffness_range": (0.2, 1.5)}, "stiffness_range=(0.2, 1.5) must be a pair (min, max) with min >= 0.0 and max <= 1.0"),
+    ({"box_side_min": 3.0, "box_side_max": 1.0}, "box_side_min=3.0 must be <= box_side_max=1.0"),
+    ({"box_side_min": 0.0}, "box_side_min=0.0 must be > 0"),
+    ({"box_shrink": 1.5}, "box_shrink=1.5 must be in (0.0, 1.0]"),
+    ({"goal_tolerance": 100.0}, "goal_tolerance=100.0 must be < the smallest goal_distance=5.0"),
+    ({"goal_distance": (20, 30)}, "goal_distance=(20.0, 30.0) min must be <= 11.087 m"),
+    ({"goal_distance": (6, 5)}, "goal_distance=(6.0, 5.0) must be a pair (min, max) with min > 0.0 and min <= max"),
+    ({"num_humans": [5]}, "num_humans=[5] must be a list of 2 integers"),
+    ({"num_humans": 5}, "num_humans=5 must be a list of 2 integers"),
+    ({"num_humans": (2.5, 4)}, "num_humans=(2.5, 4) must be a list of 2 integers"),
+    ({"num_humans": (-1, 3)}, "num_humans=(-1, 3) must be a pair (min, max) with min >= 0"),
+    ({"num_humans": (5, 20)}, "num_humans=(5, 20) max must be <= max_humans=14"),
+    ({"num_boxes": (5, 2)}, "num_boxes=(5, 2) must be a pair (min, max) with min >= 0 and min <= max"),
+    ({"lidar_rays": 90.5}, "lidar_rays=90.5 must be an integer"),
+    ({"lidar_rays": "90"}, "lidar_rays='90' must be an integer"),
+    ({"lidar_rays": 0}, "lidar_rays=0 must be an integer > 0"),
+    ({"lidar_range": -1.0}, "lidar_range=-1.0 must be > 0"),
+    ({"robot_visible_fraction": 1.2}, "robot_visible_fraction=1.2 must be in [0.0, 1.0]"),
+    ({"robot_radius": 5.0}, "robot_box_clearance=0.4 + robot_radius=5.0 must be < arena_size / 2 = 4.5"),
+    ({"circle_radius": 6.0}, "circle_radius=6.0 must be < arena_size / 2 = 4.5"),
+    ({"human_max_neighbors": -1}, "human_max_neighbors=-1 must be an integer >= 0"),
+    ({"action_space": "joystick"}, "action_space='joystick' unknown; allowed: discrete, continuous"),
+    ({"action_dv": (0.1, 0.2)}, "action_dv=(0.1, 0.2) must be a list of 3 finite numbers"),
+    ({"setting": "crowded"}, "setting='crowded' is unknown; valid settings: train, less_crowded"),
+    ({"tile_spacing": 5.0}, "tile_spacing=5.0 must be >= arena_size + 2 * wall_thickness + 1"),
+    ({"spin_penalty": -0.1}, "spin_penalty=-0.1 must be >= 0"),
+    ({"num_envs": 0}, "num_envs=0 must be an integer >= 1"),
+    ({"num_envs": 2.0}, "num_envs=2.0 must be an integer >= 1"),
+    ({"seed": "abc"}, "seed='abc' must be null or an integer >= 0"),
+    ({"device": "gpu"}, "device='gpu' unknown; allowed: cpu, cuda, cuda:<index>"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", ENV_CASES, ids=[str(k) for k, _ in ENV_CASES])
+def test_crowd_nav_env_and_sim_config_refuse_bad_values(kwargs, message):
+    from prism_rl.envs import CrowdNavEnv
+    from prism_rl.sim import SimConfig, make_config
+
+    with pytest.raises(ConfigError) as err:
+        CrowdNavEnv(**{"num_envs": 1, **kwargs})
+    assert message in str(err.value)
+    sim_kwargs = {k: v for k, v in kwargs.items() if k not in ("num_envs", "seed", "device")}
+    if sim_kwargs:  # the dataclass itself refuses the same value with the same message
+        with pytest.raises(ConfigError) as err:
+            SimConfig(**sim_kwargs) if "setting" not in sim_kwargs else make_config(**sim_kwargs)
+        assert message in str(err.value)
+
+
+def test_every_problem_is_reported_at_once():
+    from prism_rl.sim import make_config
+
+    with pytest.raises(ConfigError) as err:
+        make_config(dt="abc", v_max=None, lidar_rays=1.5)
+    assert str(err.value).splitlines() == ["3 bad config values:", "  dt='abc' must be a finite number",
+                                           "  v_max=None must be a finite number", "  lidar_rays=1.5 must be an integer"]
+
+
+def test_unknown_env_option_names_close_matches():
+    from prism_rl.envs import CrowdNavEnv
+
+    with pytest.raises(TypeError, match=r"unknown env option\(s\) \['lidar_ray'\] \(did you mean lidar_rays"):
+        CrowdNavEnv(lidar_ray=90)
+
+
+def test_sim_config_accepts_what_yaml_gives():
+    from prism_rl.sim import config_from_mapping
+
+    cfg = config_from_mapping({"setting": "more_crowded", "num_humans": [10, 14], "time_horizon": [1, 5],
+                               "lidar_rays": 90.0, "name": "ignored"})
+    assert cfg.num_humans == (10, 14) and cfg.time_horizon == (1.0, 5.0) and cfg.lidar_rays == 90
+    assert isinstance(cfg.lidar_rays, int) and isinstance(cfg.time_horizon[0], float)
+    with pytest.raises(ConfigError, match=r"^env\.dt=inf must be finite$"):
+        config_from_mapping({"setting": "train", "dt": INF})
+
+
+# ----------------------------------------------------------------------------- commands
+#: ``prism-eval`` overrides refused before Hydra writes anything: (overrides, the message must contain)
+EVAL_CASES = [
+    (["variant=goal", "eval_seed=abc"], "eval_seed='abc' must be an integer"),
+    (["variant=goal", "seed=-1"], "seed=-1 must be an integer >= 0"),
+    (["variant=goal", "episodes=0"], "episodes=0 must be an integer >= 1"),
+    (["variant=goal", "episodes=1.5"], "episodes=1.5 must be an integer"),
+    (["variant=goal", "deterministic=yes"], "deterministic='yes' must be true or false"),
+    (["variant=goal", "render=maybe"], "render='maybe' must be true or false"),
+    (["variant=goal", "num_threads=0"], "num_threads=0 must be null or an integer >= 1"),
+    (["variant=goal", "device=gpu"], "device='gpu' unknown; allowed: cpu, cuda, cuda:<index>"),
+    (["variant=bogus"], "variant='bogus' unknown; allowed: height, prism, oracle, random, goal"),
+    (["variant=goal", "ablation=z_zeroed"], "ablation='z_zeroed' needs variant=prism"),
+    (["variant=height"], "checkpoint="),
+    (["variant=goal", "+env.dt=inf"], "env.dt=inf must be finite"),
+    (["variant=goal", "env.num_humans=[5]"], "env.num_humans=[5] must be a list of 2 integers"),
+    (["variant=goal", "+env.time_horizon=[10,2]"], "env.time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious)"),
+    (["variant=goal", "+env.lidar_beams=3"], "env: unknown env option(s) ['lidar_beams']"),
+    (["variant=goal", "render_options.every=0"], "render.every=0 must be an integer >= 1"),
+    (["variant=goal", "goal_policy.heading_gain=nan"], "goal_policy.heading_gain=nan must be finite"),
+    (["variant=goal", "sweep_name=.."], "sweep_name='..' must be a plain name"),
+    (["variant=goal", "sweep_name=a/b"], "sweep_name='a/b' must be a plain name"),
+    (["variant=goal", "sweep_name="], "sweep_name='' must be a non-empty name"),
+    (["variant=goal", "env=nonexistent"], "nonexistent"),
+    (["-m", "variant=goal,random", "episodes=2,0"], "episodes=0 must be an integer >= 1 (job variant=goal episodes=0"),
+]
+
+
+def _refused(main, argv, tmp_path, capsys) -> str:
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert sorted(tmp_path.rglob("*")) == before, "a refused command wrote files"
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize("overrides, message", EVAL_CASES, ids=[" ".join(o) for o, _ in EVAL_CASES])
+def test_prism_eval_refuses_before_writing(overrides, message, tmp_path, capsys):
+    from prism_rl.eval.cli import eval_main
+
+    err = _refused(eval_main, [*overrides, f"outputs={tmp_path / 'out'}"], tmp_path, capsys)
+    assert f"prism-eval: error: " in err and message in err
+
+
+@pytest.mark.parametrize("multirun", [False, True])
+def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path, capsys):
+    """A corrupt checkpoint passes the pre-flight (the file exists) and fails in the job, after Hydra
+    made the job directory: what Hydra wrote is removed again, with the folders it created."""
+    from prism_rl.eval.cli import eval_main
+
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    argv = [*(["-m"] if multirun else []), "variant=height", f"checkpoint={bad}", "episodes=2",
+            f"outputs={tmp_path / 'out'}"]
+    with pytest.raises(SystemExit) as exit_info:
+        eval_main(argv)
+    assert exit_info.value.code == 1
+    assert sorted(tmp_path.rglob("*")) == [bad]
+    assert "refusing to load" in capsys.readouterr().err
