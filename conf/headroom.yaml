@@ -37,7 +37,7 @@ planner:                  # prism_rl.headroom.planner.PlannerConfig (every field
   tile_spacing: 30.0
 
 sweep_name: default
-cell: ${crowd_model}_${env.setting}_vis${env.robot_visible_fraction}_goal${env.goal_distance[0]}-${env.goal_distance[1]}
+cell: ${crowd_model_name:${crowd_model}}_${env.setting}_vis${env.robot_visible_fraction}_goal${env.goal_distance[0]}-${env.goal_distance[1]}
 
 hydra:
   run:

@@ -27,6 +27,8 @@ def headroom_main(argv: list[str] | None = None) -> None:
 
     if argv is not None:
         sys.argv = [sys.argv[0]] + list(argv)
+    if not OmegaConf.has_resolver("crowd_model_name"):  # `crowd_model=true` arrives as the boolean True
+        OmegaConf.register_new_resolver("crowd_model_name", lambda v: "true" if v is True else str(v))
 
     @hydra.main(config_path=str(CONF_DIR), config_name="headroom", version_base=None)
     def _main(dcfg: DictConfig) -> None:

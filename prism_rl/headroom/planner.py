@@ -65,7 +65,7 @@ class PlannerConfig:
     v_targets: tuple[float, ...] = (0.0, 0.25, 0.5)
     w_targets: tuple[float, ...] = (-1.0, -0.4, 0.0, 0.4, 1.0)
     #: ``per_candidate`` (each candidate's own reactive crowd) or ``shared`` (one crowd, previous plan)
-    prediction: str = "per_candidate"
+    prediction: str = "shared"
     #: per-step discount of the horizon's rewards (later predictions are less certain)
     discount: float = 0.95
     #: mu every human gets under the ``nominal`` model (and ``estimated`` before a first estimate)
