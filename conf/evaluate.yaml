@@ -17,6 +17,7 @@
 # config is checked before anything is written.
 defaults:
   - env: train            # the evaluation setting: conf/env/*.yaml
+  - regime: default        # conf/regime/*.yaml: default | paper (merged into env)
   - _self_
 
 variant: height           # height | prism | oracle (from a checkpoint) | random | goal (references)
@@ -25,7 +26,7 @@ ablation: none            # none | alpha_removed | z_shuffled | z_zeroed (varian
 checkpoint: null          # explicit checkpoint path; null: checkpoint_template
 train_dir: outputs/policy_multirun   # where `prism-train -m ...` put its runs
 train_setting: train      # the setting the policies were trained in (part of the run name)
-checkpoint_template: ${train_dir}/${variant}_${train_setting}_seed${seed}/checkpoints/final.pt
+checkpoint_template: ${train_dir}/${variant}_${regime_tag:${train_setting},${env.regime}}_seed${seed}/checkpoints/final.pt
 encoder_checkpoint: null  # variant=prism: replace the encoder path recorded in the checkpoint
 
 episodes: 500             # the paper: 500 per setting
@@ -60,7 +61,7 @@ goal_policy:              # variant=goal (scripted, ignores humans and furniture
   tolerance_fraction: 0.5
 
 outputs: outputs/eval
-sweep_name: table2
+sweep_name: ${regime_tag:table2,${env.regime}}   # table2, or table2_<regime> outside the default regime
 job_name: ${variant}_${ablation}_${env.setting}_seed${seed}
 
 hydra:

@@ -10,7 +10,7 @@
 # Hydra reads the bare word `true` as a boolean: crowd_model=true is taken as the model "true".
 defaults:
   - env: train            # the density setting: conf/env/*.yaml
-  - regime: default       # SimConfig overrides of a regime (conf/regime/*.yaml); `paper`: see docs/headroom
+  - regime: default       # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - _self_
 
 crowd_model: "true"       # true | nominal | constant_velocity | estimated (prism_rl.headroom.planner.CROWD_MODELS)
@@ -29,7 +29,7 @@ planner:                  # prism_rl.headroom.planner.PlannerConfig (every field
   prediction: shared      # shared (one crowd rollout, robot on its previous plan) | per_candidate (16x the ORCA cost)
   discount: 0.95
   nominal_mu: 0.5
-  collision_margin: 0.05
+  collision_margin: 0.12
   grid_resolution: 0.1
   field_clearance: 0.1
   field_penalty: 4.0
@@ -37,7 +37,7 @@ planner:                  # prism_rl.headroom.planner.PlannerConfig (every field
   tile_spacing: 30.0
 
 sweep_name: default
-cell: ${crowd_model_name:${crowd_model}}_${env.setting}_vis${env.robot_visible_fraction}_goal${env.goal_distance[0]}-${env.goal_distance[1]}
+cell: ${crowd_model_name:${crowd_model}}_${env_tag:${env}}   # e.g. true_train_vis0.2_goal7-9, nominal_more_crowded_paper
 
 hydra:
   run:

@@ -5,6 +5,7 @@
 #   prism-train run_name=NAME resume=true          # continue a killed run from its last checkpoint
 defaults:
   - env: train          # conf/env/*.yaml: setting + SimConfig overrides
+  - regime: default     # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - policy: height      # height | prism | oracle (conf/policy/)
   - ppo: default        # default (CPU-tuned) | height_paper (conf/ppo/)
   - _self_
@@ -12,7 +13,7 @@ defaults:
 seed: 0                 # torch / numpy / python RNGs and the training scenario stream
 device: cpu             # cpu | cuda | cuda:<i> (network and env output tensors)
 total_frames: 2000000   # env steps summed over all envs
-run_name: ${policy.variant}_${env.setting}_seed${seed}
+run_name: ${policy.variant}_${regime_tag:${env.setting},${env.regime}}_seed${seed}   # <setting>_<regime> outside the default regime
 resume: false           # true: continue outputs/policy/<run_name>/checkpoints/last.pt
 checkpoint_every: 20    # updates between atomic checkpoints (one more at the end)
 log_every: 1            # updates between TensorBoard scalars

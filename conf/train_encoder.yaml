@@ -5,6 +5,7 @@
 # Dataset only:  prism-build-interactions            (reads the data: section below)
 defaults:
   - objective: full
+  - regime@data.env: default   # conf/regime/*.yaml into data.env: default | paper
   - _self_
 
 # weights shared by every Table 1 row (prism_rl.objectives.PrismLossConfig); a row (conf/objective/)
@@ -26,7 +27,7 @@ progress: true
 
 # prism_rl.data.InteractionDataConfig (+ build_if_missing / overwrite)
 data:
-  path: outputs/datasets/interactions
+  path: outputs/datasets/${regime_tag:interactions,${data.env.regime}}   # interactions_<regime> outside the default regime
   build_if_missing: false # build the dataset when data.path has none (single runs; build once before a multirun)
   overwrite: false        # rebuild even if it exists
   num_samples: 100000     # targets (one human with its context), paper: 1e5 interaction frames
@@ -96,9 +97,9 @@ log:
 
 hydra:
   run:
-    dir: outputs/encoder/${objective.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: outputs/encoder/${regime_tag:${objective.name},${data.env.regime}}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
-    dir: outputs/encoder/sweep_${now:%Y%m%d-%H%M%S}
+    dir: outputs/encoder/${regime_tag:sweep,${data.env.regime}}_${now:%Y%m%d-%H%M%S}
     subdir: ${objective.name}_seed${seed}
   job:
     chdir: false

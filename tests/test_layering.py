@@ -23,7 +23,7 @@ LAYERS = {
     "prism_rl.transforms": 3, "prism_rl.models": 3, "prism_rl.objectives": 3, "prism_rl.metrics": 3,
     "prism_rl.data": 4,
     "prism_rl.train": 5,
-    "prism_rl.eval": 6,
+    "prism_rl.eval": 6, "prism_rl.headroom": 6,
     "prism_rl.cli": 7, "prism_rl.bench": 7,
 }
 #: boundaries inside one layer or across it that the layer numbers do not express (DESIGN.md)

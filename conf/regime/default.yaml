@@ -1,5 +1,4 @@
 # @package env
-# The project's default regime (SimConfig defaults): every human sees the robot, goals 5-6 m away, 50 s.
-robot_visible_fraction: 1.0
-goal_distance: [5.0, 6.0]
-time_limit: 50.0
+# The project's default regime (values in prism_rl.sim.REGIMES["default"]): every human sees the robot as
+# an ORCA agent, robot goals 5-6 m from its start. Explicit env.* overrides win over a regime's values.
+regime: default

@@ -40,6 +40,7 @@ import math
 import os
 import shutil
 import tempfile
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -173,6 +174,8 @@ class InteractionDataConfig:
         d = self.to_dict()
         d.pop("path")
         d.pop("progress")
+        if d["env"].get("regime") == "default":  # the default regime sets nothing: same data as no regime
+            d["env"] = {k: v for k, v in d["env"].items() if k != "regime"}
         return d
 
 
@@ -598,6 +601,18 @@ def load_dataset(
     return out
 
 
+def regime_argv(argv: list[str]) -> list[str]:
+    """``regime=<name>`` (any Hydra prefix) -> ``regime@data.env=<name>``: ``conf/train_encoder.yaml``
+    places the regime under ``data.env``, and both of its commands accept the same one override as
+    ``prism-train`` and ``prism-eval``."""
+    out = []
+    for arg in argv:
+        head, sep, value = arg.partition("=")
+        out.append(f"{head[: len(head) - len('regime')]}regime@data.env={value}"
+                   if sep and head.lstrip("+~") == "regime" else arg)
+    return out
+
+
 def main() -> None:
     """``prism-build-interactions``: build the dataset from the ``data`` section of
     ``conf/train_encoder.yaml`` (Hydra overrides as ``data.num_samples=20000``)."""
@@ -605,6 +620,8 @@ def main() -> None:
     from omegaconf import DictConfig, OmegaConf
 
     from prism_rl import CONF_DIR
+
+    sys.argv = [sys.argv[0]] + regime_argv(sys.argv[1:])
 
     @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
     def _run(cfg: DictConfig) -> None:

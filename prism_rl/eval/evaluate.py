@@ -150,7 +150,7 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
     _clear_job_files(out_dir)  # the same job's earlier files, or another's with overwrite=true
     write_records_csv(out_dir / "records.csv", records)
     result = {
-        **meta, "metrics": summary, "num_envs": num_envs, "episodes": cfg.episodes,
+        **meta, "regime": sim_config.regime, "metrics": summary, "num_envs": num_envs, "episodes": cfg.episodes,
         "run_seconds": run_seconds, "policy_info": bundle.info, "config": cfg.to_dict(), "job": identity,
     }
     writer = None

@@ -203,7 +203,22 @@ def _cell(iv: Interval, decimals: int, signed: bool) -> str:
     return f"{_fmt(iv.estimate, decimals, signed)} [{_fmt(iv.low, decimals, signed)}, {_fmt(iv.high, decimals, signed)}]"
 
 
-def _caption(rows, summaries, cfg: ReportConfig) -> str:
+def job_regime(summary: Mapping) -> str:
+    """The regime a ``prism-eval`` job ran in (``summary.json``; jobs from before regimes: ``default``)."""
+    return str(summary.get("regime") or (summary.get("config") or {}).get("env", {}).get("regime") or "default")
+
+
+def sweep_regime(summaries: Sequence[Mapping], expected: str | None = None) -> str:
+    """The one regime of a sweep's jobs; ``ValueError`` when they mix regimes or differ from ``expected``."""
+    found = sorted({job_regime(s) for s in summaries}) or ["default"]
+    if len(found) > 1:
+        raise ValueError(f"the sweep mixes regimes {found}: one Table 2 per regime (evaluate each into its own sweep)")
+    if expected is not None and found[0] != expected:
+        raise ValueError(f"--regime {expected}: the sweep's jobs ran in regime {found[0]!r}")
+    return found[0]
+
+
+def _caption(rows, summaries, cfg: ReportConfig, regime: str = "default") -> str:
     ci = cfg.ci
     how = ("two-stage bootstrap (training seeds, then episodes within each seed)" if ci.method == "hierarchical"
            else "Student-t across training seeds (episode bootstrap where a method has one seed)")
@@ -214,7 +229,7 @@ def _caption(rows, summaries, cfg: ReportConfig) -> str:
         if info.get("frames"):
             frames[s.get("policy", "?").split(":")[0]].add(int(info["frames"]))
     budget = "; ".join(f"{m}: {', '.join(f'{f:,}' for f in sorted(v))} frames" for m, v in sorted(frames.items()))
-    return (f"Mean over training seeds with {ci.level:.0%} CI ({how}, {ci.bootstrap} replicates, seed {ci.seed}). "
+    return (f"Regime: {regime} (prism_rl.sim.REGIMES). Mean over training seeds with {ci.level:.0%} CI ({how}, {ci.bootstrap} replicates, seed {ci.seed}). "
             f"Δ rows: paired differences on the same episodes. Nav time and path length: successful episodes only. "
             f"Evaluation scenario seed(s): {', '.join(map(str, eval_seeds)) or 'n/a'}. "
             f"Training budget: {budget or 'n/a (no checkpoint runs)'}.")
@@ -425,15 +440,18 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
 
 # ================================================================================ report
 def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, config: ReportConfig | None = None,
-                 run_dirs: Sequence[str | Path] = (), curves: bool = True) -> dict[str, Path]:
+                 run_dirs: Sequence[str | Path] = (), curves: bool = True, regime: str | None = None) -> dict[str, Path]:
     """Write Table 2 (``table2.md``, ``table2.csv``, ``table2.tex``), ``per_seed.csv`` and, when training runs with
-    TensorBoard logs are found, ``learning_curves.png``. Returns the written paths by name."""
+    TensorBoard logs are found, ``learning_curves.png``. Returns the written paths by name.
+
+    The caption names the sweep's regime; ``regime`` (``--regime``) requires the jobs to have run in it."""
     cfg = config or ReportConfig()
     sweep_dir = Path(sweep_dir)
     out = Path(out_dir) if out_dir is not None else sweep_dir / "report"
     groups, summaries = load_sweep(sweep_dir)
+    found = sweep_regime(summaries, regime)
     rows = table2_rows(groups, cfg)
-    caption = _caption(rows, summaries, cfg)
+    caption = _caption(rows, summaries, cfg, found)
     written = {
         "markdown": atomic_write_text(out / "table2.md", _markdown(rows, caption, cfg)),
         "csv": atomic_write_text(out / "table2.csv", _csv(rows)),
@@ -470,11 +488,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=ci.seed, help="bootstrap generator seed")
     parser.add_argument("--decimals", type=int, default=defaults.decimals)
     parser.add_argument("--no-curves", action="store_true", help="skip the learning curves")
+    parser.add_argument("--regime", default=None, help="require the jobs' regime (default | paper; default: "
+                                                       "whatever the jobs ran in, named in the caption)")
     args = parser.parse_args(argv)
     try:
         config = ReportConfig(ci=CIConfig(level=args.level, method=args.ci_method, bootstrap=args.bootstrap,
                                           seed=args.seed), decimals=args.decimals)
-        out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves)
+        if args.regime is not None:
+            from prism_rl.sim import REGIMES
+
+            if args.regime not in REGIMES:
+                raise ValueError(f"--regime {args.regime!r} is unknown; allowed: {', '.join(REGIMES)}")
+        out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves,
+                           regime=args.regime)
     except (ValueError, FileNotFoundError) as err:  # bad option, malformed records: no traceback, nothing written
         parser.exit(2, f"prism-report: error: {err}\n")
     for name, path in out.items():

@@ -27,8 +27,6 @@ def headroom_main(argv: list[str] | None = None) -> None:
 
     if argv is not None:
         sys.argv = [sys.argv[0]] + list(argv)
-    if not OmegaConf.has_resolver("crowd_model_name"):  # `crowd_model=true` arrives as the boolean True
-        OmegaConf.register_new_resolver("crowd_model_name", lambda v: "true" if v is True else str(v))
 
     @hydra.main(config_path=str(CONF_DIR), config_name="headroom", version_base=None)
     def _main(dcfg: DictConfig) -> None:
@@ -52,3 +50,7 @@ def report_main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     for name, path in write_report(args.sweep_dirs, args.out, n_boot=args.bootstrap).items():
         print(f"{name}: {path}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    headroom_main()

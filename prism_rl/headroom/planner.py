@@ -71,7 +71,7 @@ class PlannerConfig:
     #: mu every human gets under the ``nominal`` model (and ``estimated`` before a first estimate)
     nominal_mu: float = 0.5
     #: extra surface margin (m) under which a predicted robot-human contact counts as a collision
-    collision_margin: float = 0.05
+    collision_margin: float = 0.12
     #: geodesic distance field: cell size (m) and cost factor of cells closer than the robot radius
     #: + ``field_clearance`` to furniture or walls
     grid_resolution: float = 0.1

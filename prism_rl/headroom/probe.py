@@ -174,6 +174,31 @@ def _make_env(cfg: HeadroomConfig, scenarios, num_envs: int):
     return TransformedEnv(base, prism_transforms(encoder, **dict(cfg.prism))), base, inner.regress
 
 
+def _finished(cfg: HeadroomConfig, out_dir) -> dict[str, Any] | None:
+    """The summary of ``out_dir`` when it holds this very cell (same config) with its records, else None."""
+    import json
+
+    if out_dir is None:
+        return None
+    summary_path, records_path = Path(out_dir) / "summary.json", Path(out_dir) / "records.csv"
+    if not (summary_path.is_file() and records_path.is_file()):
+        return None
+    summary = json.loads(summary_path.read_text())
+
+    def plain(x):
+        return json.dumps(x, sort_keys=True, default=str)
+
+    # the env compared as the SimConfig it resolves to (a regime name or an explicit value: the same cell)
+    ours = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "env"}
+    theirs = {k: v for k, v in (summary.get("config") or {}).items() if k != "env"}
+    same = plain(json.loads(plain(ours))) == plain(theirs) and plain(summary.get("sim_config")) == plain(
+        json.loads(plain(dataclasses.asdict(sim_config(cfg.env)))))
+    if not same:
+        raise FileExistsError(f"{out_dir} holds a headroom cell of another config; choose another sweep_name "
+                              "or remove it")
+    return summary
+
+
 def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None = None, *,
              progress: bool = False) -> dict[str, Any]:
     """Play ``cfg.episodes`` paired episodes with the planner; write ``records.csv`` and ``summary.json``.
@@ -184,6 +209,11 @@ def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None
     from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize, write_json, write_records_csv
     cfg = cfg if isinstance(cfg, HeadroomConfig) else HeadroomConfig.from_dict(cfg)
     cfg.validate()
+    done = _finished(cfg, out_dir)
+    if done is not None:  # a sweep re-run continues where it stopped: finished cells are kept
+        if progress:
+            print(f"headroom {cfg.crowd_model}: {out_dir} already holds this cell, kept", flush=True)
+        return done
     torch.set_num_threads(cfg.num_threads)
     t0 = time.perf_counter()
     sim_cfg = sim_config(cfg.env)

@@ -13,12 +13,12 @@ Examples:
     >>> world.close()
 """
 
-from prism_rl.sim.config import ACTION_SPACES, SETTINGS, SimConfig, config_from_mapping, make_config
+from prism_rl.sim.config import ACTION_SPACES, REGIMES, SETTINGS, SimConfig, config_from_mapping, make_config
 from prism_rl.sim.crowd import Crowd, orca_parameters
 from prism_rl.sim.scenario import PlacementError, Scenario, place_boxes, sample_scenario, wall_boxes
 from prism_rl.sim.world import OUTCOMES, World
 
 __all__ = [
-    "ACTION_SPACES", "SETTINGS", "SimConfig", "make_config", "config_from_mapping", "Crowd", "orca_parameters", "PlacementError",
+    "ACTION_SPACES", "REGIMES", "SETTINGS", "SimConfig", "make_config", "config_from_mapping", "Crowd", "orca_parameters", "PlacementError",
     "Scenario", "place_boxes", "sample_scenario", "wall_boxes", "OUTCOMES", "World",
 ]

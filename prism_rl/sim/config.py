@@ -25,6 +25,20 @@ SETTINGS: dict[str, dict[str, tuple[int, int]]] = {
 
 ACTION_SPACES = ("discrete", "continuous")
 
+#: regime name -> the SimConfig values it sets (mirrored by ``conf/regime/<name>.yaml``). A regime is the
+#: task's "who reacts to the robot, how far it goes" around the five density settings; ``make_config``
+#: applies it under the setting's counts, and explicit overrides win over it.
+#:
+#: - ``default``: the project's defaults (every human sees the robot, goals 5-6 m away);
+#: - ``paper``: HEIGHT's released config as the PRISM paper's Table 2 implies it (REFERENCE section 2):
+#:   only 20 % of the humans react to the robot, goals 7-9 m away (longer episodes, more human
+#:   collisions than obstacle collisions for a HEIGHT policy); chosen with the headroom probe
+#:   (``docs/headroom``).
+REGIMES: dict[str, dict[str, Any]] = {
+    "default": {"robot_visible_fraction": 1.0, "goal_distance": (5.0, 6.0)},
+    "paper": {"robot_visible_fraction": 0.2, "goal_distance": (7.0, 9.0)},
+}
+
 
 @dataclass
 class SimConfig:
@@ -35,6 +49,8 @@ class SimConfig:
 
     # --- scenario ranges (set by ``setting``; inclusive integer ranges) ---
     setting: str = "train"
+    #: the regime whose values :func:`make_config` applied (:data:`REGIMES`); a label here
+    regime: str = "default"
     num_humans: tuple[int, int] = (5, 9)
     num_boxes: tuple[int, int] = (8, 12)
     #: K: human slots in every observation; the largest crowd any setting uses.
@@ -148,6 +164,7 @@ class SimConfig:
         c.types()
         c.require(self.setting in SETTINGS or self.setting == "custom", "setting",
                   f"is unknown; valid settings: {', '.join(SETTINGS)} (or 'custom')")
+        c.one_of("regime", tuple(REGIMES))
         for name in ("num_humans", "num_boxes"):
             c.ordered(name, lo=0)
         c.at_least("max_humans", 1)
@@ -209,12 +226,16 @@ class SimConfig:
 def make_config(setting: str = "train", **overrides) -> SimConfig:
     """``SimConfig`` for a named setting with keyword overrides, validated.
 
+    ``regime=<name>`` (an override like any other) applies :data:`REGIMES` ``[name]`` first; the
+    setting's counts and the other overrides win over it.
+
     Raises:
         ValueError: unknown setting (the message lists the valid ones) or a bad field value.
         TypeError: an override that is not a ``SimConfig`` field (the message lists close names).
     """
     unknown_fields(SimConfig, overrides, "", what="env option")
-    values = dict(SETTINGS.get(setting, {}))
+    values = dict(REGIMES.get(overrides.get("regime", "default"), {}))  # an unknown regime: SimConfig says so
+    values.update(SETTINGS.get(setting, {}))
     values.update(overrides)
     return SimConfig(setting=setting, **values)
 
@@ -239,4 +260,4 @@ def lerp(pair: tuple[float, float], mu):
     return pair[0] + (pair[1] - pair[0]) * mu
 
 
-__all__ = ["SETTINGS", "ACTION_SPACES", "SimConfig", "make_config", "config_from_mapping", "lerp"]
+__all__ = ["SETTINGS", "REGIMES", "ACTION_SPACES", "SimConfig", "make_config", "config_from_mapping", "lerp"]

@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -329,6 +330,10 @@ def main() -> None:
     import hydra
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig, OmegaConf
+
+    from prism_rl.data.interactions import regime_argv
+
+    sys.argv = [sys.argv[0]] + regime_argv(sys.argv[1:])
 
     @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
     def _run(conf: DictConfig) -> float:

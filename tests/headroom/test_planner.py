@@ -102,3 +102,16 @@ def test_bad_planner_config_names_the_field():
         PlannerConfig(discount=0).validate()
     with pytest.raises(ValueError, match="action_space='discrete'"):
         MPCPlanner(make_config("train", action_space="continuous"), PlannerConfig())
+
+
+def test_a_finished_cell_is_kept_and_another_config_refused(tmp_path):
+    from prism_rl.headroom.probe import run_cell
+
+    cell = {"crowd_model": "constant_velocity", "episodes": 2, "num_envs": 2,
+            "env": {"setting": "less_crowded", "num_humans": [1, 1]}}
+    first = run_cell(cell, tmp_path)
+    assert (tmp_path / "records.csv").is_file() and first["metrics"]["episodes"] == 2
+    again = run_cell({**cell, "env": {**cell["env"], "regime": "default"}}, tmp_path)  # same SimConfig
+    assert again["seconds"] == first["seconds"]  # read back, not re-run
+    with pytest.raises(FileExistsError, match="another config"):
+        run_cell({**cell, "episodes": 3}, tmp_path)
