@@ -2,10 +2,12 @@
 # Schema: prism_rl.train.encoder_config.EncoderTrainConfig (every field documented there).
 # One row:       prism-train-encoder objective=rnc_reg seed=1
 # Table 1:       prism-train-encoder -m objective=full,recon_only,reg_only,rnc_only,recon_reg,rnc_reg,recon_rnc seed=0,1,2
+# T4P baseline:  prism-train-encoder -m model=t4p seed=0,1,2   (conf/model/t4p.yaml)
 # Dataset only:  prism-build-interactions            (reads the data: section below)
 defaults:
   - objective: full
   - regime@data.env: default   # conf/regime/*.yaml into data.env: default | paper
+  - model: prism          # prism | t4p (conf/model/)
   - _self_
 
 # weights shared by every Table 1 row (prism_rl.objectives.PrismLossConfig); a row (conf/objective/)
@@ -97,9 +99,9 @@ log:
 
 hydra:
   run:
-    dir: outputs/encoder/${regime_tag:${objective.name},${data.env.regime}}/seed${seed}_${now:%Y%m%d-%H%M%S}
+    dir: outputs/encoder/${regime_tag:${model.row},${data.env.regime}}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: outputs/encoder/${regime_tag:sweep,${data.env.regime}}_${now:%Y%m%d-%H%M%S}
-    subdir: ${objective.name}_seed${seed}
+    subdir: ${model.row}_seed${seed}
   job:
     chdir: false
