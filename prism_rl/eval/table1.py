@@ -2,13 +2,20 @@
 
 Input: ``prism-train-encoder`` run directories, or sweep directories holding them (found by their
 ``metrics.json``; the figure reads each run's ``test_embeddings.pt``). Output (``--out``):
-``table1.md``, ``table1.csv``, ``table1.tex`` (per objective row, mean ± sample std over seeds of the
-test metrics, beside the paper's numbers) and ``tsne.png`` (also into TensorBoard). See
+``table1.md``, ``table1.csv``, ``table1.tex`` (per row, mean ± sample std over seeds of the test
+metrics, beside the paper's numbers) and ``tsne.png`` (also into TensorBoard): one panel per row, in
+the paper's Fig. 3 order ((a) T4P, then the seven objective rows), on the same test points. See
 ``docs/table1/README.md``. Table 2's report is :mod:`prism_rl.eval.report`.
+
+Two options let a table grow without rerunning what it already holds: ``--previous TABLE.csv``
+keeps the rows of an earlier ``table1.csv`` that no run under RUNS has (their numbers as they were
+written), and ``--figure-runs DIRS`` names the runs the panels come from (rows without a run there
+fall back to RUNS).
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -20,8 +27,11 @@ from prism_rl.io import atomic_write_bytes
 from prism_rl.train.checkpoint import load_tensors
 from prism_rl.train.encoder_config import OBJECTIVE_ROWS
 
-__all__ = ["PAPER_TABLE1", "REPORT_COLUMNS", "collect_runs", "aggregate", "table_markdown", "table_csv",
-           "table_latex", "tsne_figure", "write_report", "main"]
+__all__ = ["PAPER_TABLE1", "REPORT_COLUMNS", "ROW_ORDER", "collect_runs", "aggregate", "read_table_csv",
+           "table_markdown", "table_csv", "table_latex", "tsne_figure", "write_report", "main"]
+
+#: rows in the paper's order: Fig. 3's (a) T4P baseline (``model=t4p``), then Table 1's seven rows
+ROW_ORDER = ("t4p",) + OBJECTIVE_ROWS
 
 #: The paper's Table 1 (stiffness MAE, manifold rank rho, reconstruction ADE in m), for comparison.
 PAPER_TABLE1 = {
@@ -58,14 +68,13 @@ def collect_runs(paths: list[str | Path]) -> list[dict[str, Any]]:
 
 
 def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per Table 1 row (paper order, then any other row names): seeds and mean / sample std
+    """Per Table 1 row (:data:`ROW_ORDER`, then any other row names): seeds and mean / sample std
     (``ddof=1``; 0 with one seed) of every :data:`REPORT_COLUMNS` metric on the test split."""
     by_row: dict[str, list[dict[str, Any]]] = {}
     for r in runs:
         by_row.setdefault(r["row"], []).append(r)
-    order = [r for r in OBJECTIVE_ROWS if r in by_row] + sorted(set(by_row) - set(OBJECTIVE_ROWS))
     table = []
-    for row in order:
+    for row in by_row:
         rs = sorted(by_row[row], key=lambda r: r["seed"])
         entry: dict[str, Any] = {"row": row, "label": rs[0].get("label", row), "seeds": [r["seed"] for r in rs]}
         for key, _, _ in REPORT_COLUMNS:
@@ -77,7 +86,29 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 entry[key] = (float(values.mean()), std)
         entry["train_minutes"] = sum(r["seconds"]["total"] for r in rs) / len(rs) / 60.0
         table.append(entry)
-    return table
+    return _ordered(table)
+
+
+def _ordered(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rank = {row: i for i, row in enumerate(ROW_ORDER)}
+    return sorted(table, key=lambda e: (rank.get(e["row"], len(rank)), e["row"]))
+
+
+def read_table_csv(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a ``table1.csv`` written by :func:`table_csv`, as :func:`aggregate` entries."""
+    entries = []
+    with open(path, newline="") as f:
+        for rec in csv.DictReader(f):
+            missing = [c for c in ("row", "label", "seeds", "train_minutes") if c not in rec]
+            if missing:
+                raise ValueError(f"{path}: not a table1.csv (no column(s) {missing})")
+            entry: dict[str, Any] = {"row": rec["row"], "label": rec["label"],
+                                     "seeds": [int(s) for s in rec["seeds"].split(";") if s],
+                                     "train_minutes": float(rec["train_minutes"])}
+            for key, _, _ in REPORT_COLUMNS:
+                entry[key] = (float(rec[f"{key}_mean"]), float(rec[f"{key}_std"]))
+            entries.append(entry)
+    return entries
 
 
 def _fmt(mean_std: tuple[float, float], digits: int = 3) -> str:
@@ -141,7 +172,8 @@ def tsne_figure(panels: list[tuple[str, torch.Tensor, torch.Tensor]], perplexity
     rows = math.ceil(len(panels) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * rows), squeeze=False)
     scatter = None
-    for ax, (title, z, mu) in zip(axes.flat, panels):
+    for i, (ax, (title, z, mu)) in enumerate(zip(axes.flat, panels)):
+        title = f"({chr(ord('a') + i)}) {title}"  # the paper's panel letters
         z = z.detach().double().numpy()
         perp = min(perplexity, max((z.shape[0] - 1) / 3.0, 1.0))
         xy = TSNE(n_components=2, perplexity=perp, init="pca", random_state=seed).fit_transform(z)
@@ -156,16 +188,43 @@ def tsne_figure(panels: list[tuple[str, torch.Tensor, torch.Tensor]], perplexity
     return fig
 
 
+def _panels(table: list[dict[str, Any]], runs: list[dict[str, Any]], figure_runs: list[dict[str, Any]],
+            tsne_seed: int, tsne_samples: int) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
+    """One ``(label, z, mu)`` per table row from its ``tsne_seed`` run (else its lowest seed),
+    looked up in ``figure_runs`` first; every panel must show the same test points."""
+    panels, first = [], None
+    for e in table:
+        rs = [r for r in figure_runs if r["row"] == e["row"]] or [r for r in runs if r["row"] == e["row"]]
+        if not rs:
+            raise FileNotFoundError(f"no run of row {e['row']!r} for its t-SNE panel (pass its runs in --figure-runs)")
+        run = next((r for r in rs if r["seed"] == tsne_seed), min(rs, key=lambda r: r["seed"]))
+        emb = load_tensors(Path(run["run_dir"]) / "test_embeddings.pt")
+        index = emb["index"][:tsne_samples]
+        if first is None:
+            first = (run["run_dir"], index)
+        elif not torch.equal(index, first[1]):
+            raise ValueError(f"t-SNE panels must show the same test points: {run['run_dir']} and {first[0]} "
+                             "hold different test subsets (another dataset or eval.rank_subset / subset_seed)")
+        panels.append((e["label"], emb["z"][:tsne_samples], emb["mu"][:tsne_samples]))
+    return panels
+
+
 def write_report(
     run_paths: list[str | Path], out_dir: str | Path, tsne_seed: int = 0, perplexity: float = 30.0,
     tsne_samples: int = 2000, tensorboard_dir: str | Path | None = None, figure: bool = True,
+    previous: str | Path | None = None, figure_paths: list[str | Path] | None = None,
 ) -> dict[str, Path]:
     """Table 1 (Markdown, CSV, LaTeX; mean ± std over seeds) and the t-SNE figure (PNG, and into
-    TensorBoard at ``tensorboard_dir``) from the runs under ``run_paths``. Returns the written files."""
+    TensorBoard at ``tensorboard_dir``) from the runs under ``run_paths``; rows of the ``previous``
+    ``table1.csv`` that no run has are kept as they are; the panels come from the runs under
+    ``figure_paths`` where those hold the row. Returns the written files."""
     import io
 
     runs = collect_runs(run_paths)
     table = aggregate(runs)
+    if previous is not None:
+        have = {e["row"] for e in table}
+        table = _ordered(table + [e for e in read_table_csv(previous) if e["row"] not in have])
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = {}
@@ -174,13 +233,9 @@ def write_report(
         written[name] = out / name
     fig = None
     if figure:
-        panels = []
-        for e in table:
-            rs = [r for r in runs if r["row"] == e["row"]]
-            run = next((r for r in rs if r["seed"] == tsne_seed), min(rs, key=lambda r: r["seed"]))
-            emb = load_tensors(Path(run["run_dir"]) / "test_embeddings.pt")
-            panels.append((e["label"], emb["z"][:tsne_samples], emb["mu"][:tsne_samples]))
-        fig = tsne_figure(panels, perplexity=perplexity, seed=tsne_seed)
+        figure_runs = collect_runs(figure_paths) if figure_paths else []
+        fig = tsne_figure(_panels(table, runs, figure_runs, tsne_seed, tsne_samples), perplexity=perplexity,
+                          seed=tsne_seed)
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=150, bbox_inches="tight")
         atomic_write_bytes(out / "tsne.png", buf.getvalue())
@@ -211,10 +266,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tsne-samples", type=int, default=2000, help="test points per panel")
     parser.add_argument("--tensorboard", default=None, help="TensorBoard log dir for the figure (default: RUNS[0]/report_tb)")
     parser.add_argument("--no-figure", action="store_true", help="tables only")
+    parser.add_argument("--previous", default=None,
+                        help="an earlier table1.csv whose rows no run in RUNS has are kept as written")
+    parser.add_argument("--figure-runs", nargs="+", default=None,
+                        help="run or sweep directories the t-SNE panels come from (rows not there: RUNS)")
     args = parser.parse_args(argv)
     tb_dir = args.tensorboard if args.tensorboard is not None else str(Path(args.runs[0]) / "report_tb")
     written = write_report(args.runs, args.out, tsne_seed=args.tsne_seed, perplexity=args.perplexity,
-                           tsne_samples=args.tsne_samples, tensorboard_dir=tb_dir, figure=not args.no_figure)
+                           tsne_samples=args.tsne_samples, tensorboard_dir=tb_dir, figure=not args.no_figure,
+                           previous=args.previous, figure_paths=args.figure_runs)
     print((Path(args.out) / "table1.md").read_text())
     print("wrote " + ", ".join(str(p) for p in written.values()) + f"; TensorBoard: {tb_dir}")
 

@@ -36,17 +36,19 @@ and hides the future of every other actor: each actor shows exactly one of its t
 **The representation handed downstream** (:meth:`T4PEncoder.forward`, what ``StyleEncoder``
 gets): actor ``i``'s token at the output of the scene transformer, run on the history tokens of
 the latest ``T_h`` frames of the window (the present is the window's last frame) with the
-actor tokens adapted at test time. This is what T4P hands to its prediction heads for an actor
-(``x_encoder[:, i]`` in ``forward_forecast``): the only per-actor summary T4P forms, and the
-input from which it forecasts that actor. ``out_dim = d_model``.
+actor tokens adapted at test time. This is what T4P hands on for an actor: in its
+``forward_forecast`` the scene encoder's output token of the focal actor goes to the multimodal
+decoder and those of the other actors to the dense predictor. It is the only per-actor summary
+T4P forms (everything it predicts about the actor is read from it), so it is the natural
+counterpart of PRISM's ``z``. ``out_dim = d_model``.
 
 **Test-time training** (:meth:`T4PEncoder.adapt`): the actor tokens ``[M, A, d]`` (started from
 the type token, or from tokens a caller kept from earlier calls) take ``ttt_steps`` Adam steps
 (``ttt_lr``) on the deterministic pretext loss of the window, :meth:`window_loss`: the window's
 first ``T_h`` frames are the history, its last ``T_f`` the now observed future; the loss is the
 forecast of that future plus the MAE reconstruction with every future hidden and with every
-history hidden. Gradients go to the tokens only; the network's weights never change. A scene's
-loss is a sum over scenes of per-scene means, so an actor's adapted token does not depend on
+history hidden. Gradients go to the tokens only; the network's weights never change. The loss
+is the sum over scenes of each scene's mean, so an actor's adapted token does not depend on
 which other scenes share the batch.
 
 Kept from T4P: one token per actor part (history / future) and a transformer over the actors of
@@ -67,11 +69,13 @@ Simplified, and why:
   ``dense_predictor`` T4P applies to its non-focal actors;
 - the test-time loop adapts only the actor tokens; T4P also fine-tunes the whole network at a
   smaller learning rate. A frozen network keeps the representation comparable across calls and
-  is what the issue's contract (a frozen ``StyleEncoder`` encoder) allows;
+  is what ``StyleEncoder``'s contract (a frozen encoder) allows;
 - token memory spans one call: ``forward`` has no actor identities, so each call starts from the
   type token and adapts on the 3 s window. Callers with ids can carry tokens across calls
   (``adapt(..., tokens=...)`` / ``encode(..., tokens=...)``), as T4P's memory does across a scene;
 - pedestrians have no heading: the anchor is position and velocity instead of position and yaw;
+- the representation reads the latest 2 s (``T_h`` frames) of the 3 s window PRISM reads: the
+  history length the network is pre-trained on;
 - no dropout / drop-path (CPU speed; the data is plentiful), smaller sizes (``conf/model/t4p.yaml``).
 
 Inputs are scaled by two buffers (``feature_scale``: a position scale in m and a velocity scale

@@ -29,6 +29,7 @@ import torch
 
 from prism_rl.io import atomic_torch_save
 from prism_rl.models.height import HeightActorCritic, HeightConfig
+from prism_rl.models.t4p import T4PConfig, T4PEncoder
 
 __all__ = [
     "CheckpointError",
@@ -148,19 +149,25 @@ def plain_config(obj: Any) -> Any:
 
 
 def encoder_payload(encoder, train_config: Any, epoch: int, val_metrics: Mapping[str, float]) -> dict[str, Any]:
-    """What ``checkpoint_best.pt`` holds: ``format``, ``encoder_config``, ``feature_mean`` and
-    ``feature_std`` (``[F]`` lists), ``state_dict`` (of a
-    :class:`~prism_rl.models.StandardizedEncoder`, on the CPU), ``train_config``, ``epoch``, ``val_metrics``."""
-    return {
+    """What ``checkpoint_best.pt`` holds: ``format``, ``model`` (``"prism"``, or ``"t4p"`` for a
+    :class:`~prism_rl.models.t4p.T4PEncoder`; absent in older checkpoints: ``"prism"``),
+    ``encoder_config``, ``state_dict`` (on the CPU), ``train_config``, ``epoch``, ``val_metrics``,
+    and for PRISM's :class:`~prism_rl.models.StandardizedEncoder` ``feature_mean`` and
+    ``feature_std`` (``[F]`` lists; T4P's input scales are buffers of its ``state_dict``)."""
+    t4p = isinstance(encoder, T4PEncoder)
+    payload = {
         "format": ENCODER_FORMAT,
+        "model": "t4p" if t4p else "prism",
         "encoder_config": plain_config(encoder.config),
-        "feature_mean": encoder.mean.detach().cpu().tolist(),
-        "feature_std": encoder.std.detach().cpu().tolist(),
         "state_dict": {k: v.detach().cpu() for k, v in encoder.state_dict().items()},
         "train_config": plain_config(train_config),
         "epoch": epoch,
         "val_metrics": val_metrics,
     }
+    if not t4p:
+        payload["feature_mean"] = encoder.mean.detach().cpu().tolist()
+        payload["feature_std"] = encoder.std.detach().cpu().tolist()
+    return payload
 
 
 def load_encoder_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -175,7 +182,8 @@ def load_encoder_checkpoint(path: str | Path, map_location: str | torch.device =
 def load_encoder(path: str | Path, map_location: str | torch.device = "cpu"):
     """The trained, frozen encoder of a checkpoint: a :class:`~prism_rl.models.StandardizedEncoder`
     around the :class:`~prism_rl.models.PrismEncoder` (``eval()``, ``requires_grad=False``), ready for
-    ``StyleEncoder(load_encoder(path))`` or ``prism_transforms(load_encoder(path))``."""
+    ``StyleEncoder(load_encoder(path))`` or ``prism_transforms(load_encoder(path))``; for a
+    ``model=t4p`` checkpoint the frozen :class:`~prism_rl.models.t4p.T4PEncoder` (same contract)."""
     from prism_rl.models import PrismEncoder, PrismEncoderConfig, StandardizedEncoder
 
     ckpt = load_encoder_checkpoint(path, map_location)
@@ -183,7 +191,10 @@ def load_encoder(path: str | Path, map_location: str | torch.device = "cpu"):
     for k, v in values.items():
         if isinstance(v, list):
             values[k] = tuple(v)
-    encoder = StandardizedEncoder(PrismEncoder(PrismEncoderConfig(**values)))
+    if ckpt.get("model", "prism") == "t4p":
+        encoder = T4PEncoder(T4PConfig(**values))
+    else:
+        encoder = StandardizedEncoder(PrismEncoder(PrismEncoderConfig(**values)))
     encoder.load_state_dict(ckpt["state_dict"])
     encoder.eval()
     encoder.requires_grad_(False)

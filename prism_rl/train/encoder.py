@@ -19,26 +19,25 @@ Table 1 in one multirun (7 rows x 3 seeds), then the report (see ``docs/table1/R
     prism-train-encoder -m objective=full,recon_only,reg_only,rnc_only,recon_reg,rnc_reg,recon_rnc seed=0,1,2
     prism-encoder-report outputs/encoder/sweep_<stamp> --out docs/table1   # python -m prism_rl.eval.table1 ...
 
-The training loop reads top to bottom in :func:`train`: numbers live in
-:class:`~prism_rl.train.encoder_config.EncoderTrainConfig`; the Table 1 report is :mod:`prism_rl.eval.table1`.
+``model=t4p`` (``conf/model/t4p.yaml``) trains the T4P baseline row instead
+(:mod:`prism_rl.train.t4p`, the same outputs). The training loop reads top to bottom in
+:func:`train`: numbers live in :class:`~prism_rl.train.encoder_config.EncoderTrainConfig`; what the
+two trainers share is :mod:`prism_rl.train.phase1`; the Table 1 report is :mod:`prism_rl.eval.table1`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import time
 import sys
-from pathlib import Path
+import time
 from typing import Any
 
 import torch
 from tensordict import TensorDict
 
 from prism_rl import CONF_DIR
-from prism_rl.data.interactions import InteractionFrames, build_dataset, load_dataset
-from prism_rl.hparams import flatten_hparams
-from prism_rl.io import atomic_write_json
+from prism_rl.data.interactions import InteractionFrames
 from prism_rl.metrics import (
     evaluation_subset,
     linear_probe_mae,
@@ -48,8 +47,18 @@ from prism_rl.metrics import (
 )
 from prism_rl.models import StandardizedEncoder
 from prism_rl.objectives import TERMS, PrismLoss
-from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, plain_config, save_checkpoint
-from prism_rl.train.encoder_config import EncoderTrainConfig, ScheduleConfig, config_from_dict
+from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, save_checkpoint
+from prism_rl.train.encoder_config import EncoderTrainConfig, config_from_dict
+from prism_rl.train.phase1 import (
+    CHECKPOINT_NAME,
+    feature_statistics,
+    finish_run,
+    log_train_step,
+    make_scheduler,
+    optimizer_step,
+    start_run,
+    subset_targets,
+)
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -63,18 +72,6 @@ __all__ = [
     "train",
 ]
 
-CHECKPOINT_NAME = "checkpoint_best.pt"
-
-
-def feature_statistics(data: InteractionFrames) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean and std ``[F]`` of every valid frame of every agent slot of ``data`` (float64 sums)."""
-    frames = data.frames
-    x = frames["history"][frames["history_mask"]].double()  # [V, F]
-    if x.shape[0] < 2:
-        raise ValueError("feature_statistics: needs at least 2 valid frames")
-    std = x.std(dim=0).clamp_min(1e-6)
-    return x.mean(dim=0).float(), std.float()
-
 
 def make_encoder(cfg: EncoderTrainConfig, mean: torch.Tensor | None = None, std: torch.Tensor | None = None) -> StandardizedEncoder:
     """A fresh :class:`StandardizedEncoder` (``T`` = ``data.history``)."""
@@ -83,23 +80,6 @@ def make_encoder(cfg: EncoderTrainConfig, mean: torch.Tensor | None = None, std:
     values = dict(cfg.encoder)
     values["T"] = cfg.data.history
     return StandardizedEncoder(PrismEncoder(PrismEncoderConfig(**values)), mean, std)
-
-
-def make_scheduler(optimizer: torch.optim.Optimizer, cfg: ScheduleConfig, total_steps: int):
-    """``LambdaLR``: warm-up over ``warmup_steps``, then cosine / linear / constant to the end."""
-    warmup = min(cfg.warmup_steps, max(total_steps - 1, 0))
-
-    def factor(step: int) -> float:
-        if warmup > 0 and step < warmup:
-            return (step + 1) / warmup
-        if cfg.name == "constant":
-            return 1.0
-        span = max(total_steps - warmup - 1, 1)
-        progress = min(max(step - warmup, 0) / span, 1.0)
-        shape = 0.5 * (1.0 + math.cos(math.pi * progress)) if cfg.name == "cosine" else 1.0 - progress
-        return cfg.min_lr_ratio + (1.0 - cfg.min_lr_ratio) * shape
-
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
 def forward_batch(encoder: StandardizedEncoder, loss: PrismLoss, batch: TensorDict,
@@ -184,39 +164,21 @@ def evaluate(
     return metrics, out
 
 
-def _load_data(cfg: EncoderTrainConfig) -> dict[str, InteractionFrames]:
-    path = Path(cfg.data.path)
-    if cfg.overwrite_data or (cfg.build_if_missing and not (path / "meta.json").exists()):
-        build_dataset(cfg.data, overwrite=cfg.overwrite_data)
-    return load_dataset(path, expected=cfg.data)
-
-
-def _subset_targets(out: dict[str, torch.Tensor], limit: int, seed: int) -> dict[str, torch.Tensor]:
-    idx = evaluation_subset(out["z"].shape[0], limit, seed)
-    return {"z": out["z"][idx], "mu": out["mu"][idx]}
-
-
 def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = None) -> dict[str, Any]:
     """Train one Table 1 row; return the summary written to ``metrics.json``.
 
     ``data`` (``{"train", "val", "test"}`` splits) skips loading from ``cfg.data.path`` (tests).
+    ``model=t4p`` trains the T4P baseline instead (:func:`prism_rl.train.t4p.train_t4p`).
     """
     from tqdm.auto import tqdm
 
     cfg.validate()
-    t_start = time.perf_counter()
-    if cfg.num_threads is not None:
-        torch.set_num_threads(int(cfg.num_threads))
-    torch.manual_seed(cfg.seed)
-    device = torch.device(cfg.device)
-    out_dir = Path(cfg.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    data = data if data is not None else _load_data(cfg)
-    for name in ("train", "val", "test"):
-        if name not in data:
-            raise KeyError(f"train: data lacks the {name!r} split")
-        if data[name].num_targets < 3:
-            raise ValueError(f"train: the {name} split has {data[name].num_targets} targets; at least 3 needed")
+    if cfg.model["name"] == "t4p":
+        from prism_rl.train.t4p import train_t4p
+
+        return train_t4p(cfg, data)
+    run = start_run(cfg, data)
+    device, data = run.device, run.data
 
     mean, std = feature_statistics(data["train"]) if cfg.standardize_inputs else (None, None)
     encoder = make_encoder(cfg, mean, std).to(device)
@@ -228,13 +190,7 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
     steps_per_epoch = math.ceil(data["train"].num_frames / cfg.batch_frames)
     total_steps = steps_per_epoch * cfg.epochs
     scheduler = make_scheduler(optimizer, cfg.schedule, total_steps)
-    writer = None
-    if cfg.log.tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(log_dir=str(out_dir / "tb"))
-    generator = torch.Generator().manual_seed(cfg.seed)
-    ckpt_path = out_dir / CHECKPOINT_NAME
+    ckpt_path = run.out_dir / CHECKPOINT_NAME
     best_val = math.inf
     best_epoch = -1
     history: list[dict[str, Any]] = []
@@ -245,36 +201,24 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
             t_epoch = time.perf_counter()
             encoder.train()
             bar = tqdm(total=steps_per_epoch, desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not cfg.progress, leave=False)
-            for batch in data["train"].batches(cfg.batch_frames, shuffle=True, generator=generator):
+            for batch in data["train"].batches(cfg.batch_frames, shuffle=True, generator=run.generator):
                 batch = batch.to(device)
                 if int(batch["target"].sum()) < 2:
                     bar.update(1)
                     continue
                 total, terms, _ = forward_batch(encoder, loss, batch, cfg.recon_units)
-                optimizer.zero_grad(set_to_none=True)
-                total.backward()
-                if cfg.optim.grad_clip is not None:
-                    grad_norm = torch.nn.utils.clip_grad_norm_(encoder.parameters(), cfg.optim.grad_clip)
-                else:
-                    grad_norm = None
-                optimizer.step()
-                scheduler.step()
+                grad_norm = optimizer_step(encoder.parameters(), total, optimizer, scheduler, cfg.optim.grad_clip)
                 step += 1
-                if writer is not None and step % cfg.log.every_steps == 0:
-                    for k, v in terms.items():
-                        writer.add_scalar(f"train/{k}", float(v.detach()), step)
-                    writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
-                    if grad_norm is not None:
-                        writer.add_scalar("train/grad_norm", float(grad_norm), step)
+                log_train_step(run, cfg, step, terms, optimizer, grad_norm)
                 bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items() if k in TERMS or k == "total"})
                 bar.update(1)
             bar.close()
             train_seconds += time.perf_counter() - t_epoch
             val_metrics, _ = evaluate(encoder, loss, data["val"], cfg, device, cfg.batch_frames)
             val_objective = val_metrics["loss/objective"]
-            if writer is not None:
+            if run.writer is not None:
                 for k, v in val_metrics.items():
-                    writer.add_scalar(f"val/{k}", v, epoch + 1)
+                    run.writer.add_scalar(f"val/{k}", v, epoch + 1)
             history.append({"epoch": epoch + 1, "step": step, **val_metrics})
             if val_objective < best_val:
                 best_val, best_epoch = val_objective, epoch + 1
@@ -284,43 +228,15 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
         best = load_encoder_checkpoint(ckpt_path, map_location=device)
         encoder.load_state_dict(best["state_dict"])
         train_out = embed(encoder, loss, data["train"], cfg.eval.batch_frames, device, cfg.recon_units)
-        probe_train = _subset_targets(train_out, cfg.eval.probe_train_max, cfg.eval.subset_seed)
+        probe_train = subset_targets(train_out, cfg.eval.probe_train_max, cfg.eval.subset_seed)
         test_metrics, test_out = evaluate(
             encoder, loss, data["test"], cfg, device, cfg.batch_frames, probe_train=probe_train
         )
-        subset = test_out["subset"]
-        save_checkpoint(
-            out_dir / "test_embeddings.pt",
-            {"z": test_out["z"][subset].contiguous(), "mu": test_out["mu"][subset].contiguous(), "index": subset},
-        )
-        summary = {
-            "row": cfg.objective.name,
-            "label": cfg.objective.label,
-            "seed": cfg.seed,
-            "best_epoch": best_epoch,
-            "steps": step,
-            "test": test_metrics,
-            "val_history": history,
-            "dataset": {k: {"frames": v.num_frames, "targets": v.num_targets} for k, v in data.items()},
-            "seconds": {"train": train_seconds, "total": time.perf_counter() - t_start},
-            "checkpoint": CHECKPOINT_NAME,
-        }
-        atomic_write_json(out_dir / "metrics.json", summary)
-        if writer is not None:
-            for k, v in test_metrics.items():
-                writer.add_scalar(f"test/{k}", v, step)
-            n_proj = min(cfg.log.projector_samples, int(subset.numel()))
-            if n_proj > 0:
-                z_proj = test_out["z"][subset][:n_proj]
-                mu_proj = test_out["mu"][subset][:n_proj]
-                writer.add_embedding(z_proj, metadata=[f"{m:.3f}" for m in mu_proj.tolist()],
-                                     global_step=step, tag="test_z")
-            hparams = flatten_hparams(plain_config(cfg))
-            writer.add_hparams(hparams, {f"hparam/{k}": v for k, v in test_metrics.items() if math.isfinite(v)},
-                               run_name="hparams")
+        summary = finish_run(run, cfg, row=cfg.objective.name, label=cfg.objective.label, best_epoch=best_epoch,
+                             step=step, test_metrics=test_metrics, history=history, train_seconds=train_seconds,
+                             z=test_out["z"], mu=test_out["mu"], subset=test_out["subset"])
     finally:
-        if writer is not None:
-            writer.close()
+        run.close()
     return summary
 
 

@@ -13,6 +13,7 @@ from typing import Any
 from prism_rl.data.interactions import InteractionDataConfig
 from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import DEFAULT_PROBE_RIDGE
+from prism_rl.models.t4p import T4PConfig
 from prism_rl.objectives import PrismLossConfig
 
 __all__ = [
@@ -22,14 +23,21 @@ __all__ = [
     "ObjectiveConfig",
     "OptimConfig",
     "ScheduleConfig",
+    "MODELS",
     "OBJECTIVE_ROWS",
     "RECON_UNITS",
     "config_from_dict",
+    "t4p_config",
 ]
 
 #: the seven rows of Table 1 (``conf/objective/<row>.yaml``), in the paper's order
 OBJECTIVE_ROWS = ("recon_only", "reg_only", "rnc_only", "recon_reg", "rnc_reg", "recon_rnc", "full")
 RECON_UNITS = ("raw", "standardized")
+#: the encoders ``prism-train-encoder`` trains (``model=<name>``, ``conf/model/<name>.yaml``): PRISM's
+#: (:mod:`prism_rl.train.encoder`) and the T4P baseline (:mod:`prism_rl.train.t4p`)
+MODELS = ("prism", "t4p")
+#: keys of the ``model:`` group every model has: its name and its Table 1 row name and label
+MODEL_KEYS = ("name", "row", "label")
 
 
 @dataclass
@@ -116,6 +124,10 @@ class EncoderTrainConfig:
             ``"standardized"`` (every feature scaled to unit variance, so velocities weigh as much as
             positions).
         objective: :class:`ObjectiveConfig` (a Table 1 row).
+        model: the ``model:`` group: ``name`` (one of :data:`MODELS`), the table's ``row`` and
+            ``label``, and for ``t4p`` the :class:`~prism_rl.models.t4p.T4PConfig` fields
+            (:func:`t4p_config`). ``t4p`` reads none of ``objective``, ``encoder``,
+            ``standardize_inputs``, ``recon_units`` (PRISM's).
     """
 
     seed: int = 0
@@ -136,8 +148,17 @@ class EncoderTrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    model: dict[str, Any] = field(default_factory=lambda: {"name": "prism"})
 
     def validate(self) -> "EncoderTrainConfig":
+        name = self.model.get("name")
+        if name not in MODELS:
+            raise ValueError(f"model.name={name!r}; allowed: {', '.join(MODELS)} (model=<name> picks conf/model/<name>.yaml)")
+        if name == "t4p":
+            t4p_config(self)  # raises on a bad T4P option, before any work
+        elif set(self.model) - set(MODEL_KEYS):
+            raise TypeError(f"model=prism takes no option(s) {sorted(set(self.model) - set(MODEL_KEYS))}; "
+                            "its sizes are encoder.* fields")
         for name in ("epochs", "batch_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -172,6 +193,18 @@ def _build(cls, values: dict[str, Any] | None, where: str):
     return cls(**values)
 
 
+def t4p_config(cfg: EncoderTrainConfig) -> T4PConfig:
+    """:class:`~prism_rl.models.t4p.T4PConfig` of a ``model=t4p`` config (``T`` is
+    ``data.history``); unknown keys raise ``TypeError`` naming the valid ones, bad values
+    ``ValueError``."""
+    values = {k: v for k, v in cfg.model.items() if k not in MODEL_KEYS}
+    names = {f.name for f in dataclasses.fields(T4PConfig)} - {"T"}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise TypeError(f"unknown model=t4p option(s) {unknown}; valid options: {', '.join(sorted(names))}")
+    return T4PConfig(**values, T=cfg.data.history)
+
+
 def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
     """:class:`EncoderTrainConfig` from a plain dict (the resolved Hydra config); unknown keys raise
     ``TypeError`` naming the valid ones."""
@@ -188,8 +221,9 @@ def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
     }
     built = {name: _build(cls, values.pop(name, None), where) for name, (cls, where) in sub.items()}
     encoder = dict(values.pop("encoder", None) or {})
+    model = dict(values.pop("model", None) or {"name": "prism"})
     top = _build(EncoderTrainConfig, {k: v for k, v in values.items()}, "train_encoder")
     return dataclasses.replace(
         top, data=data_config_from_dict(data), build_if_missing=build_if_missing, overwrite_data=overwrite,
-        encoder=encoder, **built,
+        encoder=encoder, model=model, **built,
     ).validate()

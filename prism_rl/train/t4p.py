@@ -18,58 +18,41 @@ hidden, its last 1 s with every future hidden). Every metric is also given witho
 training (``*_no_ttt``). There is no regression head, so ``stiffness_mae`` (head) is absent.
 
 Outputs in the run directory are those of a PRISM row: ``checkpoint_best.pt`` (with
-``"model": "t4p"``; :func:`prism_rl.train.encoder.load_encoder` returns the frozen
+``"model": "t4p"``; :func:`prism_rl.train.checkpoint.load_encoder` returns the frozen
 ``T4PEncoder``, which ``StyleEncoder`` and ``prism-train policy=prism encoder.checkpoint=...``
 take as they take PRISM's), ``metrics.json``, ``test_embeddings.pt`` and ``tb/``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from pathlib import Path
 from typing import Any
 
 import torch
 
 from prism_rl.data.interactions import InteractionFrames
-from prism_rl.hparams import flatten_hparams
-from prism_rl.io import atomic_write_json
 from prism_rl.metrics import evaluation_subset, linear_probe_mae, manifold_rank, reconstruction_ade
-from prism_rl.models.t4p import T4PConfig, T4PEncoder
+from prism_rl.models.t4p import T4PEncoder
+from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, save_checkpoint
+from prism_rl.train.encoder_config import EncoderTrainConfig, t4p_config
+from prism_rl.train.phase1 import (
+    CHECKPOINT_NAME,
+    feature_statistics,
+    finish_run,
+    log_train_step,
+    make_scheduler,
+    optimizer_step,
+    start_run,
+    subset_targets,
+)
 
-__all__ = ["MODEL_KEYS", "T4PConfig", "encoder_from_checkpoint", "model_config", "train_t4p"]
-
-#: keys of the ``model:`` group that are not :class:`T4PConfig` fields
-MODEL_KEYS = ("name", "row", "label")
-
-
-def model_config(model: dict[str, Any], history: int) -> T4PConfig:
-    """:class:`T4PConfig` from the ``model:`` group (``T`` is ``data.history``); unknown keys
-    raise ``TypeError`` naming the valid ones, bad values ``ValueError`` (before any work)."""
-    values = {k: v for k, v in model.items() if k not in MODEL_KEYS}
-    names = {f.name for f in dataclasses.fields(T4PConfig)} - {"T"}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise TypeError(f"unknown model=t4p option(s) {unknown}; valid options: {', '.join(sorted(names))}")
-    return T4PConfig(**values, T=history)
-
-
-def encoder_from_checkpoint(ckpt: dict[str, Any], map_location: str | torch.device = "cpu") -> T4PEncoder:
-    """The frozen :class:`T4PEncoder` (``eval()``, ``requires_grad=False``) of a loaded checkpoint."""
-    encoder = T4PEncoder(T4PConfig(**ckpt["encoder_config"]))
-    encoder.load_state_dict(ckpt["state_dict"])
-    encoder.eval()
-    encoder.requires_grad_(False)
-    return encoder.to(map_location)
+__all__ = ["embed", "evaluate", "train_t4p"]
 
 
 def _feature_scale(data: InteractionFrames) -> tuple[float, float]:
     """Position and velocity scales: the train split's per-axis std, averaged over the two axes
     (one scale per quantity keeps the geometry of relative positions)."""
-    from prism_rl.train.encoder import feature_statistics
-
     _, std = feature_statistics(data)
     return float(std[:2].mean()), float(std[2:].mean())
 
@@ -151,55 +134,22 @@ def evaluate(model: T4PEncoder, split: InteractionFrames, cfg, device: torch.dev
     return metrics, out
 
 
-def train_t4p(cfg, data: dict[str, InteractionFrames] | None = None) -> dict[str, Any]:
-    """Pre-train T4P (``cfg``: an :class:`~prism_rl.train.encoder.EncoderTrainConfig` with
-    ``model.name == "t4p"``); return the summary written to ``metrics.json``. ``data``
-    (``{"train", "val", "test"}``) skips loading from ``cfg.data.path`` (tests)."""
+def train_t4p(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = None) -> dict[str, Any]:
+    """Pre-train T4P (``cfg.model["name"] == "t4p"``); return the summary written to
+    ``metrics.json``. ``data`` (``{"train", "val", "test"}``) skips loading from ``cfg.data.path``."""
     from tqdm.auto import tqdm
 
-    from prism_rl.train.encoder import (
-        CHECKPOINT_FORMAT,
-        CHECKPOINT_NAME,
-        _load_data,
-        _plain,
-        _save_atomic,
-        _subset_targets,
-        load_checkpoint,
-        make_scheduler,
-    )
-
     cfg.validate()
-    model_cfg = model_config(cfg.model, cfg.data.history)
-    row = str(cfg.model.get("row", "t4p"))
-    label = str(cfg.model.get("label", "T4P"))
-    t_start = time.perf_counter()
-    if cfg.num_threads is not None:
-        torch.set_num_threads(int(cfg.num_threads))
-    torch.manual_seed(cfg.seed)
-    device = torch.device(cfg.device)
-    out_dir = Path(cfg.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    data = data if data is not None else _load_data(cfg)
-    for name in ("train", "val", "test"):
-        if name not in data:
-            raise KeyError(f"train_t4p: data lacks the {name!r} split")
-        if data[name].num_targets < 3:
-            raise ValueError(f"train_t4p: the {name} split has {data[name].num_targets} targets; at least 3 needed")
-
-    model = T4PEncoder(model_cfg)
+    run = start_run(cfg, data, who="train_t4p")
+    device, data = run.device, run.data
+    model = T4PEncoder(t4p_config(cfg))
     model.set_feature_scale(*_feature_scale(data["train"]))
     model.to(device)
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.optim.lr, betas=tuple(cfg.optim.betas),
                                   eps=cfg.optim.eps, weight_decay=cfg.optim.weight_decay)
     steps_per_epoch = math.ceil(data["train"].num_frames / cfg.batch_frames)
     scheduler = make_scheduler(optimizer, cfg.schedule, steps_per_epoch * cfg.epochs)
-    writer = None
-    if cfg.log.tensorboard:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(log_dir=str(out_dir / "tb"))
-    generator = torch.Generator().manual_seed(cfg.seed)
-    ckpt_path = out_dir / CHECKPOINT_NAME
+    ckpt_path = run.out_dir / CHECKPOINT_NAME
     best_val, best_epoch, step, train_seconds = math.inf, -1, 0, 0.0
     history: list[dict[str, Any]] = []
     try:
@@ -208,84 +158,40 @@ def train_t4p(cfg, data: dict[str, InteractionFrames] | None = None) -> dict[str
             model.train()
             bar = tqdm(total=steps_per_epoch, desc=f"t4p epoch {epoch + 1}/{cfg.epochs}",
                        disable=not cfg.progress, leave=False)
-            for batch in data["train"].batches(cfg.batch_frames, shuffle=True, generator=generator):
+            for batch in data["train"].batches(cfg.batch_frames, shuffle=True, generator=run.generator):
                 batch = batch.to(device)
-                total, terms = model.pretext_loss(batch["history"], batch["history_mask"], generator)
-                optimizer.zero_grad(set_to_none=True)
-                total.backward()
-                grad_norm = None
-                if cfg.optim.grad_clip is not None:
-                    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-                optimizer.step()
-                scheduler.step()
+                total, terms = model.pretext_loss(batch["history"], batch["history_mask"], run.generator)
+                grad_norm = optimizer_step(model.parameters(), total, optimizer, scheduler, cfg.optim.grad_clip)
                 step += 1
-                if writer is not None and step % cfg.log.every_steps == 0:
-                    for k, v in terms.items():
-                        writer.add_scalar(f"train/{k}", float(v.detach()), step)
-                    writer.add_scalar("train/lr", optimizer.param_groups[0]["lr"], step)
-                    if grad_norm is not None:
-                        writer.add_scalar("train/grad_norm", float(grad_norm), step)
+                log_train_step(run, cfg, step, terms, optimizer, grad_norm)
                 bar.set_postfix({k: f"{float(v.detach()):.3f}" for k, v in terms.items()})
                 bar.update(1)
             bar.close()
             train_seconds += time.perf_counter() - t_epoch
-            # validation: the self-supervised objective (selection) and, for monitoring only, rho
+            # validation: the self-supervised objective selects the checkpoint; rho is logged only
             val_metrics, _ = evaluate(model, data["val"], cfg, device, ttt=False)
-            if writer is not None:
+            if run.writer is not None:
                 for k, v in val_metrics.items():
-                    writer.add_scalar(f"val/{k}", v, epoch + 1)
+                    run.writer.add_scalar(f"val/{k}", v, epoch + 1)
             history.append({"epoch": epoch + 1, "step": step, **val_metrics})
             if val_metrics["loss/objective"] < best_val:
                 best_val, best_epoch = val_metrics["loss/objective"], epoch + 1
-                _save_atomic({
-                    "format": CHECKPOINT_FORMAT,
-                    "model": "t4p",
-                    "encoder_config": _plain(model.config),
-                    "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-                    "train_config": _plain(cfg),
-                    "epoch": epoch + 1,
-                    "val_metrics": val_metrics,
-                }, ckpt_path)
+                save_checkpoint(ckpt_path, encoder_payload(model, cfg, epoch + 1, val_metrics))
 
         # --- test the best checkpoint, as deployed (test-time training on) and without it
-        model.load_state_dict(load_checkpoint(ckpt_path, map_location=device)["state_dict"])
+        model.load_state_dict(load_encoder_checkpoint(ckpt_path, map_location=device)["state_dict"])
         ttt = model.config.ttt_steps > 0
         train_out = embed(model, data["train"], cfg.eval.batch_frames, device, ttt=ttt)
-        probe_train = {v: _subset_targets(o, cfg.eval.probe_train_max, cfg.eval.subset_seed)
+        probe_train = {v: subset_targets(o, cfg.eval.probe_train_max, cfg.eval.subset_seed)
                        for v, o in train_out.items()}
         test_metrics, test_out = evaluate(model, data["test"], cfg, device, ttt=ttt, probe_train=probe_train)
         if not ttt:  # no test-time training configured: the plain names are the untrained tokens'
             test_metrics.update({k[: -len("_no_ttt")]: v for k, v in test_metrics.items() if k.endswith("_no_ttt")})
         shown = test_out["ttt" if ttt else "no_ttt"]
-        subset = shown["subset"]
-        _save_atomic({"z": shown["z"][subset].contiguous(), "mu": shown["mu"][subset].contiguous(), "index": subset},
-                     out_dir / "test_embeddings.pt")
-        summary = {
-            "row": row,
-            "label": label,
-            "model": "t4p",
-            "seed": cfg.seed,
-            "best_epoch": best_epoch,
-            "steps": step,
-            "test": test_metrics,
-            "val_history": history,
-            "dataset": {k: {"frames": v.num_frames, "targets": v.num_targets} for k, v in data.items()},
-            "seconds": {"train": train_seconds, "total": time.perf_counter() - t_start},
-            "checkpoint": CHECKPOINT_NAME,
-        }
-        atomic_write_json(out_dir / "metrics.json", summary)
-        if writer is not None:
-            for k, v in test_metrics.items():
-                writer.add_scalar(f"test/{k}", v, step)
-            n_proj = min(cfg.log.projector_samples, int(subset.numel()))
-            if n_proj > 0:
-                writer.add_embedding(shown["z"][subset][:n_proj],
-                                     metadata=[f"{m:.3f}" for m in shown["mu"][subset][:n_proj].tolist()],
-                                     global_step=step, tag="test_z")
-            writer.add_hparams(flatten_hparams(_plain(cfg)),
-                               {f"hparam/{k}": v for k, v in test_metrics.items() if math.isfinite(v)},
-                               run_name="hparams")
+        summary = finish_run(run, cfg, row=str(cfg.model.get("row", "t4p")), label=str(cfg.model.get("label", "T4P")),
+                             best_epoch=best_epoch, step=step, test_metrics=test_metrics, history=history,
+                             train_seconds=train_seconds, z=shown["z"], mu=shown["mu"], subset=shown["subset"],
+                             model="t4p")
     finally:
-        if writer is not None:
-            writer.close()
+        run.close()
     return summary

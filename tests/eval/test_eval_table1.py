@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from prism_rl.eval.table1 import aggregate, collect_runs, write_report
+from prism_rl.eval.table1 import aggregate, collect_runs, read_table_csv, write_report
 from prism_rl.train.encoder_config import ObjectiveConfig
 
 
@@ -52,3 +52,48 @@ def test_report_tables_mean_std_and_figure(tmp_path: Path) -> None:
     png = written["tsne.png"].read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     assert list((tmp_path / "tb").glob("events.out.tfevents.*"))
+
+
+def test_t4p_row_comes_first_and_previous_rows_are_kept(tmp_path: Path) -> None:
+    """A T4P sweep added to an earlier table: its row first (Fig. 3 (a)), the earlier rows as written,
+    the panels from --figure-runs, and panels on different test points refused."""
+    old = tmp_path / "old"
+    _fake_run(old, "full", 0, 0.20, 0.30, 0.020)
+    _fake_run(old, "full", 1, 0.22, 0.50, 0.030)
+    _fake_run(old, "recon_only", 0, 0.25, 0.01, 0.010)
+    write_report([old], tmp_path / "docs", figure=False)
+    before = {e["row"]: e for e in read_table_csv(tmp_path / "docs" / "table1.csv")}
+    assert before["full"]["stiffness_mae"] == pytest.approx((0.21, math.sqrt(2) * 0.01), abs=1e-6)
+
+    t4p, panels = tmp_path / "t4p", tmp_path / "panels"
+    for seed in (0, 1, 2):
+        _fake_run(t4p, "t4p", seed, 0.23, 0.02 + 0.01 * seed, 0.2)
+        metrics = json.loads((t4p / f"t4p_seed{seed}" / "metrics.json").read_text())
+        del metrics["test"]["stiffness_mae"]  # T4P has no regression head
+        (t4p / f"t4p_seed{seed}" / "metrics.json").write_text(json.dumps(metrics))
+    _fake_run(panels, "full", 0, 0.30, 0.10, 0.040)  # e.g. a shorter retrain, for its panel only
+    _fake_run(panels, "recon_only", 0, 0.30, 0.10, 0.040)
+    pytest.importorskip("sklearn")
+    pytest.importorskip("matplotlib")
+    write_report([t4p], tmp_path / "docs", previous=tmp_path / "docs" / "table1.csv", figure_paths=[panels, t4p],
+                 perplexity=10)
+    table = read_table_csv(tmp_path / "docs" / "table1.csv")
+    assert [e["row"] for e in table] == ["t4p", "recon_only", "full"]
+    assert table[0]["seeds"] == [0, 1, 2] and table[0]["manifold_rank"] == pytest.approx((0.03, 0.01))
+    assert table[0]["probe_mae"] == pytest.approx((0.24, 0.0)) and math.isnan(table[0]["stiffness_mae"][0])
+    for row in ("recon_only", "full"):  # kept from the earlier table, not the panel runs
+        for key in ("stiffness_mae", "manifold_rank", "recon_ade"):
+            assert table[[e["row"] for e in table].index(row)][key] == pytest.approx(before[row][key])
+    md = (tmp_path / "docs" / "table1.md").read_text()
+    assert md.splitlines()[2].startswith("| t4p | 3 | n/a |")
+
+    # a panel on other test points is refused
+    emb = torch.load(panels / "full_seed0" / "test_embeddings.pt", weights_only=True)
+    emb["index"] = emb["index"] + 1
+    torch.save(emb, panels / "full_seed0" / "test_embeddings.pt")
+    with pytest.raises(ValueError, match="same test points"):
+        write_report([t4p], tmp_path / "docs2", previous=tmp_path / "docs" / "table1.csv",
+                     figure_paths=[panels, t4p])
+    # a row with no run anywhere cannot have a panel
+    with pytest.raises(FileNotFoundError, match="no run of row 'recon_only'"):
+        write_report([t4p], tmp_path / "docs3", previous=tmp_path / "docs" / "table1.csv")

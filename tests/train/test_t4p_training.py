@@ -17,7 +17,9 @@ from test_encoder_training import T, synthetic_frames, synthetic_splits
 from prism_rl import CONF_DIR
 from prism_rl.data import InteractionFrames, save_dataset, split_by_episode
 from prism_rl.models.t4p import T4PEncoder
-from prism_rl.train.encoder import CHECKPOINT_NAME, config_from_dict, load_checkpoint, load_encoder, train
+from prism_rl.train.checkpoint import load_encoder, load_encoder_checkpoint
+from prism_rl.train.encoder import CHECKPOINT_NAME, train
+from prism_rl.train.encoder_config import config_from_dict
 
 TINY_T4P = {"name": "t4p", "row": "t4p", "label": "T4P", "d_model": 16, "heads": 2, "layers": 1, "ffn_dim": 16,
             "embed_hidden": 16, "forecast_hidden": 16, "future_frames": 2, "ttt_steps": 2}
@@ -59,7 +61,7 @@ def test_t4p_row_writes_what_a_table1_row_has(tmp_path: Path) -> None:
 
     best = min(on_disk["val_history"], key=lambda h: h["loss/objective"])
     assert on_disk["best_epoch"] == best["epoch"]
-    ckpt = load_checkpoint(run / CHECKPOINT_NAME)
+    ckpt = load_encoder_checkpoint(run / CHECKPOINT_NAME)
     assert ckpt["model"] == "t4p" and ckpt["encoder_config"]["T"] == T and ckpt["epoch"] == best["epoch"]
     emb = torch.load(run / "test_embeddings.pt", weights_only=True)
     assert emb["z"].shape == (int(emb["index"].numel()), 16)
@@ -80,10 +82,10 @@ def test_training_never_reads_the_stiffness_labels(tmp_path: Path) -> None:
         scrambled[name] = InteractionFrames(frames)
     cfg = t4p_config(tmp_path, log={"tensorboard": False})
     train(cfg, data=splits)
-    first = load_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
+    first = load_encoder_checkpoint(tmp_path / "run" / CHECKPOINT_NAME)
     cfg2 = t4p_config(tmp_path, out_dir=str(tmp_path / "run2"), log={"tensorboard": False})
     train(cfg2, data=scrambled)
-    second = load_checkpoint(tmp_path / "run2" / CHECKPOINT_NAME)
+    second = load_encoder_checkpoint(tmp_path / "run2" / CHECKPOINT_NAME)
     assert first["epoch"] == second["epoch"]
     for k, v in first["state_dict"].items():
         assert torch.equal(v, second["state_dict"][k]), k
@@ -143,7 +145,7 @@ def test_t4p_checkpoint_drives_prism_transforms_and_the_prism_policy(tmp_path: P
     from test_policy_training import tiny_config as policy_config
 
     from prism_rl import keys
-    from prism_rl.train.policy import PolicyTrainer
+    from prism_rl.train.ppo import PolicyTrainer
 
     train(t4p_config(tmp_path, epochs=1, log={"tensorboard": False}), data=synthetic_splits(24, 12))
     ckpt = tmp_path / "run" / CHECKPOINT_NAME
