@@ -2,10 +2,12 @@
 # Every crowd model plays the same scenario list (eval_seed), so cells pair episode by episode.
 #
 #   prism-rl headroom crowd_model=nominal                         # one cell, 300 episodes of `train`
-#   prism-rl headroom -m crowd_model=true,nominal,constant_velocity,estimated \
-#       env.robot_visible_fraction=1.0,0.2 env.goal_distance='[5,6]','[7,9]'
-#   prism-rl headroom -m crowd_model=true,nominal env=train,less_crowded,more_crowded,less_constrained,more_constrained
+#   prism-rl headroom -m '+env.robot_visible_fraction=0.2,1.0' '+env.goal_distance=[7,9],[5,6]' \
+#       crowd_model=true,nominal,estimated,constant_velocity sweep_name=probe
+#   prism-rl headroom -m regime=paper env=train,less_crowded,more_crowded,less_constrained,more_constrained \
+#       crowd_model=true,nominal,estimated,constant_velocity
 #   prism-rl headroom-report outputs/headroom/<sweep> --out docs/headroom
+# A re-run of a sweep keeps its finished cells (same config) and plays the rest.
 #
 # Hydra reads the bare word `true` as a boolean: crowd_model=true is taken as the model "true".
 defaults:

@@ -10,33 +10,32 @@
 from __future__ import annotations
 
 import argparse
-import sys
+from pathlib import Path
 
 from prism_rl import CONF_DIR
 
 __all__ = ["headroom_main", "report_main"]
 
 
+def _validate(values: dict, job_dir: Path | None):
+    """The whole cell config (Hydra's bookkeeping keys dropped); a job directory holding another cell is refused."""
+    from prism_rl.headroom.probe import HeadroomConfig, check_cell_dir
+
+    values = {k: v for k, v in values.items() if k not in ("sweep_name", "cell")}
+    cfg = HeadroomConfig.from_dict(values)
+    if job_dir is not None:
+        check_cell_dir(cfg, job_dir)
+    return cfg
+
+
 def headroom_main(argv: list[str] | None = None) -> None:
-    """One headroom cell per Hydra job (``-m`` for sweeps); the config is validated before any work."""
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import DictConfig, OmegaConf
+    """One headroom cell per Hydra job (``-m`` for sweeps); every job's config is checked before Hydra
+    writes anything (:func:`prism_rl.launch.hydra_app`); a finished cell is kept on a re-run."""
+    from prism_rl.headroom.probe import run_cell
+    from prism_rl.launch import hydra_app
 
-    from prism_rl.headroom.probe import HeadroomConfig, run_cell
-
-    if argv is not None:
-        sys.argv = [sys.argv[0]] + list(argv)
-
-    @hydra.main(config_path=str(CONF_DIR), config_name="headroom", version_base=None)
-    def _main(dcfg: DictConfig) -> None:
-        values = OmegaConf.to_container(dcfg, resolve=True)
-        for name in ("sweep_name", "cell"):
-            values.pop(name, None)
-        cfg = HeadroomConfig.from_dict(values)
-        run_cell(cfg, HydraConfig.get().runtime.output_dir, progress=True)
-
-    _main()
+    hydra_app("prism-rl headroom", "headroom", _validate,
+              lambda cfg, job_dir: run_cell(cfg, job_dir, progress=True), argv)
 
 
 def report_main(argv: list[str] | None = None) -> None:

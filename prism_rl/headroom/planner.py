@@ -389,11 +389,19 @@ def score(cfg: SimConfig, pcfg: PlannerConfig, field: DistanceField, boxes: np.n
     statics = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), wall_boxes(cfg)])
     d_obst = point_box_distance(end.reshape(-1, 2), statics).min(axis=1).reshape(c, horizon)
     collision_obstacle = d_obst < cfg.robot_radius
+    radii = cfg.human_radius + cfg.robot_radius
     if humans.shape[2]:
-        d_h = np.linalg.norm(end[:, :, None] - humans, axis=-1).min(axis=-1) - cfg.human_radius - cfg.robot_radius
+        d_each = np.linalg.norm(end[:, :, None] - humans, axis=-1) - radii  # [C, H, h] surface distances
+        d_h = d_each.min(axis=-1)
+        # a predicted contact is a surface distance under the margin; a human already inside the margin
+        # counts only if it comes closer than it is now (else a robot next to a human could never move)
+        now = np.linalg.norm(humans[:, 0] - np.asarray(position, float), axis=-1) - radii  # [C or 1, h], after one step
+        threshold = np.minimum(pcfg.collision_margin, np.maximum(now - 0.01, 0.0))[:, None]
+        collision_human = (d_each < threshold).any(axis=-1)
     else:
         d_h = np.full((c, horizon), np.inf)
-    collision = collision_obstacle | (d_h < pcfg.collision_margin)
+        collision_human = np.zeros((c, horizon), bool)
+    collision = collision_obstacle | collision_human
     success = (np.linalg.norm(end - np.asarray(goal, float), axis=-1) < cfg.goal_tolerance) & ~collision
     danger = (d_h < cfg.discomfort_dist) & ~collision & ~success
     geo = field(np.concatenate([np.broadcast_to(np.asarray(position, float), (c, 1, 2)), end], axis=1))

@@ -32,7 +32,7 @@ from tensordict.nn import TensorDictModuleBase
 from prism_rl import keys
 from prism_rl.headroom.planner import CROWD_MODELS, MPCPlanner, PlannerConfig
 
-__all__ = ["HeadroomConfig", "PlannerPolicy", "run_cell"]
+__all__ = ["HeadroomConfig", "PlannerPolicy", "run_cell", "check_cell_dir", "sim_config"]
 
 
 def _check(cond: bool, message: str) -> None:
@@ -46,10 +46,9 @@ def _is_int(v) -> bool:
 
 def sim_config(env: Mapping[str, Any]):
     """The validated :class:`~prism_rl.sim.SimConfig` of an env mapping (``setting`` + overrides)."""
-    from prism_rl.sim import make_config
+    from prism_rl.sim import config_from_mapping
 
-    values = {k: v for k, v in dict(env).items() if k not in ("setting", "name")}
-    return make_config(env.get("setting", "train"), **values)
+    return config_from_mapping(dict(env), prefix="env.")
 
 
 @dataclass
@@ -174,8 +173,14 @@ def _make_env(cfg: HeadroomConfig, scenarios, num_envs: int):
     return TransformedEnv(base, prism_transforms(encoder, **dict(cfg.prism))), base, inner.regress
 
 
+def check_cell_dir(cfg: HeadroomConfig, out_dir) -> None:
+    """``FileExistsError`` when ``out_dir`` holds a headroom cell of another config (never overwritten)."""
+    _finished(cfg, out_dir)
+
+
 def _finished(cfg: HeadroomConfig, out_dir) -> dict[str, Any] | None:
-    """The summary of ``out_dir`` when it holds this very cell (same config) with its records, else None."""
+    """The summary of ``out_dir`` when it holds this very cell (same config) with its records, else None
+    (``FileExistsError`` when it holds another cell)."""
     import json
 
     if out_dir is None:

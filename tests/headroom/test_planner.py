@@ -78,12 +78,14 @@ def test_orca_prediction_depends_on_mu(mu):
     assert np.abs(styled - nominal).max() > 0.01
 
 
-def test_planner_avoids_a_head_on_human():
-    rec, _ = play("true", 0.0)
+@pytest.mark.parametrize("mu", [0.0, 0.5, 1.0])
+def test_planner_avoids_a_head_on_human(mu):
+    rec, _ = play("true", mu)  # the crowd model is exact: the planner must get past
     assert rec["outcome"] == "success", rec
     assert rec["min_human_distance"] > 0.0
-    rec, _ = play("nominal", 0.0)
-    assert rec["collision_human"] == 0
+    if mu == 0.5:  # the nominal model is exact here too
+        rec, _ = play("nominal", mu)
+        assert rec["outcome"] == "success", rec
 
 
 @pytest.mark.parametrize("mu,differ", [(0.0, True), (1.0, True), (0.5, False)])
