@@ -37,7 +37,8 @@ encoder:                # policy=prism only: the frozen phase-1 encoder
   untrained: false      # true: random encoder (smoke tests only)
   config: {}            # PrismEncoderConfig fields for the untrained encoder
 
-prism: {}               # keyword arguments of prism_rl.transforms.prism_transforms
+prism: {}               # keyword arguments of prism_rl.transforms.prism_transforms (the training env
+                        # defaults to history_output: when_encoding, the policy reads z and alpha only)
 
 hydra:
   run:

@@ -29,7 +29,8 @@ see :data:`EPISODE_STATS`.
 
 PRISM transform outputs: ``PRISM_HISTORY`` ``[*, A, T, 4]``, ``PRISM_HISTORY_MASK`` ``[*, A, T]``,
 ``PRISM_Z_RAW`` ``[*, A, D]``, ``PRISM_FRESH`` ``[*, A]``, ``PRISM_Z`` ``[*, A, D]``,
-``PRISM_ALPHA`` ``[*, A]``.
+``PRISM_ALPHA`` ``[*, A]``; with ``history_output="when_encoding"`` also ``PRISM_HISTORY_WRITTEN``
+``[*]`` (the envs whose history rows were written this step).
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ def episode_key(name: str) -> tuple[str, str]:
 PRISM = "prism"
 PRISM_HISTORY = (PRISM, "history")
 PRISM_HISTORY_MASK = (PRISM, "history_mask")
+PRISM_HISTORY_WRITTEN = (PRISM, "history_written")
 PRISM_Z_RAW = (PRISM, "z_raw")
 PRISM_FRESH = (PRISM, "fresh")
 PRISM_Z = (PRISM, "z")

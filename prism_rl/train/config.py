@@ -178,7 +178,9 @@ class TrainConfig:
             frames/s when two cores are free; the batch is collected by a policy one update behind,
             which PPO's stored behaviour log-probs account for; not bitwise deterministic).
         env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides.
-        prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`.
+        prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`. The training and
+            evaluation envs default to ``history_output="when_encoding"`` (the policy reads ``z`` and
+            ``alpha`` only; they are the same either way).
     """
 
     seed: int = 0

@@ -58,7 +58,9 @@ def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic
     if cfg.policy.variant == "prism":
         from prism_rl.transforms import prism_transforms
 
-        style = prism_transforms(encoder, **dict(cfg.prism))
+        # the policy reads z and alpha only: the history is computed for the envs due for an
+        # encoder run alone and not kept in the collected data (same z, alpha; cfg.prism may override)
+        style = prism_transforms(encoder, **{"history_output": "when_encoding", **dict(cfg.prism)})
         transforms += list(style.transforms) if isinstance(style, Compose) else (
             list(style) if isinstance(style, (list, tuple)) else [style])
     transforms += [InitTracker(), net.make_primer(), RewardSum(in_keys=[keys.REWARD], out_keys=[EPISODE_RETURN_KEY])]

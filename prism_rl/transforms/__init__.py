@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.envs.transforms import Compose
+from torchrl.envs.transforms import Compose, ExcludeTransform
 
 from prism_rl.keys import (
     AGENTS_ID,
@@ -22,7 +22,10 @@ from prism_rl.transforms.confidence import StyleConfidence
 from prism_rl.transforms.history import TrajectoryHistory
 from prism_rl.transforms.style import StyleEncoder
 
-__all__ = ["StyleConfidence", "StyleEncoder", "TrajectoryHistory", "prism_transforms"]
+__all__ = ["HISTORY_OUTPUTS", "StyleConfidence", "StyleEncoder", "TrajectoryHistory", "prism_transforms"]
+
+#: ``prism_transforms(history_output=...)``: when ``("prism", "history")`` is computed.
+HISTORY_OUTPUTS = ("every_step", "when_encoding")
 
 
 def prism_transforms(
@@ -44,6 +47,7 @@ def prism_transforms(
     heading_index: int | None = None,
     min_speed: float = 1e-3,
     reset_key: NestedKey | None = None,
+    history_output: str = "every_step",
 ) -> Compose:
     """``Compose(TrajectoryHistory, StyleEncoder, StyleConfidence)`` with consistent keys.
 
@@ -58,6 +62,13 @@ def prism_transforms(
             :class:`prism_rl.envs.CrowdNavEnv`); ``robot_index`` is also the slot
             :class:`StyleEncoder` never takes as a target.
         reset_key: passed to all three (default: the env's reset keys).
+        history_output: ``"every_step"`` (default): ``("prism", "history")`` holds every env's
+            local-frame history at every step. ``"when_encoding"``: only the rows of the envs due
+            for an encoder run this step are computed (the others are zero) and
+            ``("prism", "history_written")`` ``[*B]`` marks them; ``z_raw``, ``fresh``, ``z``,
+            ``alpha`` and the history mask are the same, bit for bit, at a fraction of the
+            per-step cost (the history is what the transforms compute most of, and the policy
+            never reads it). Training uses ``"when_encoding"`` (``conf/train.yaml``).
 
     Outputs use the :mod:`prism_rl.keys` ``PRISM_*`` keys.
 
@@ -74,6 +85,9 @@ def prism_transforms(
         T = encoder_t if isinstance(encoder_t, int) and not isinstance(encoder_t, bool) else 30
     elif isinstance(encoder_t, int) and encoder_t != T:
         raise ValueError(f"prism_transforms: T={T!r} disagrees with the encoder's T={encoder_t}")
+    if history_output not in HISTORY_OUTPUTS:
+        raise ValueError(
+            f"prism_transforms: history_output={history_output!r} unknown; allowed: {', '.join(HISTORY_OUTPUTS)}")
     history = TrajectoryHistory(
         T,
         position_key=position_key,
@@ -86,8 +100,12 @@ def prism_transforms(
         heading_index=heading_index,
         min_speed=min_speed,
         reset_key=reset_key,
+        encode_every=every if history_output == "when_encoding" else None,
     )
     style = StyleEncoder(encoder, every=every, gate_radius=gate_radius, robot_index=robot_index,
                          encoder_dtype=encoder_dtype, reset_key=reset_key)
     confidence = StyleConfidence(beta=beta, gamma=gamma, reset_key=reset_key)
+    if history_output == "when_encoding":
+        # the history (and which rows hold one) passes from TrajectoryHistory to StyleEncoder only
+        return Compose(history, style, confidence, ExcludeTransform(history.history_key, history.written_key))
     return Compose(history, style, confidence)

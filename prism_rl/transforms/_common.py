@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
-__all__ = ["StatefulTransform", "check_positive", "format_key"]
+__all__ = ["StatefulTransform", "check_positive", "encoder_due", "format_key"]
 
 
 def format_key(key: NestedKey) -> str:
@@ -19,6 +19,14 @@ def format_key(key: NestedKey) -> str:
     if isinstance(key, tuple):
         return "(" + ", ".join(f'"{k}"' for k in key) + ")"
     return f'"{key}"'
+
+
+def encoder_due(steps: torch.Tensor, T: int, every: int) -> torch.Tensor:
+    """``[*B]`` bool: the envs whose encoder runs at this step (:class:`~prism_rl.transforms.StyleEncoder`'s
+    schedule): ``steps`` ``[*B]`` counts the steps since each env's reset (0 on the reset frame, so
+    ``steps + 1`` frames exist); due at ``steps >= T - 1`` with ``(steps - (T - 1)) % every == 0``,
+    i.e. first once ``T`` frames exist, then every ``every`` steps."""
+    return (steps >= T - 1) & ((steps - (T - 1)) % every == 0)
 
 
 class StatefulTransform(Transform):
@@ -143,6 +151,10 @@ class StatefulTransform(Transform):
     def _device_of(self, data: TensorDictBase) -> torch.device:
         if data.device is not None:
             return data.device
+        for key in self._roles().values():  # the first input present (some may be absent on a step)
+            value = data.get(key, None)
+            if value is not None:
+                return value.device
         return self._get(data, next(iter(self._roles()))).device
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

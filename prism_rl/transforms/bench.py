@@ -3,16 +3,18 @@
 Prints
 
 (a) env steps/s (env-steps summed over the batch) of ``CrowdNavEnv(num_envs=N)`` with the three
-    transforms and an untrained :class:`~prism_rl.models.PrismEncoder`, next to the bare env in the
-    same run, and the same transforms around a zero-cost encoder (it returns ``z = 0`` at once:
-    what the transforms' own bookkeeping costs). The envs are stepped in alternating blocks
+    transforms (``--history-output``, default ``when_encoding`` as in training) and an untrained
+    :class:`~prism_rl.models.PrismEncoder`, next to the bare env in the same run, and the same
+    transforms around a zero-cost encoder (it returns ``z = 0`` at once: what the transforms' own
+    bookkeeping costs; bar: >= 92 % of the bare env). The envs are stepped in alternating blocks
     (random actions, auto-reset as a collector does) so that load from other processes hits all
     alike; the timed steps start after ``warmup`` steps (the encoder first runs once ``T`` frames
-    exist). It also reports the encoder's calls inside the transformed env (targets/s there) and
-    how the per-step time splits between the encoder and the rest;
-(b) encoder inference throughput in targets/s (eval mode, ``torch.no_grad``, one batched call over
-    all envs) on the histories the env produced (targets = agents present in the window; padding
-    slots are skipped by the encoder) and on a full crowd (every slot present).
+    exist). It also reports the encoder's calls inside the transformed env (targets/s there), how
+    the per-step time splits between the encoder and the rest, and the encoder's rate in one call
+    on the very inputs it got inside the env (bar: the in-env rate >= 90 % of that);
+(b) encoder inference throughput in targets/s (eval mode, ``torch.no_grad``, one batched call) on
+    those histories with every present human as a target (padding slots are skipped by the
+    encoder), and on a full crowd (every slot present).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import statistics
 import time
 
 import torch
@@ -27,8 +30,10 @@ from torch import nn
 
 __all__ = ["main"]
 
-#: the issue's bars on the 2-core development machine
-RATIO_BAR = 0.70  # transformed env steps/s over the bare env's
+#: the bars on the 2-core development machine (issue 14; the earlier 70 % of the bare env with the
+#: real encoder is retired)
+BOOKKEEPING_BAR = 0.92  # env steps/s with the transforms around a zero-cost encoder over the bare env's
+IN_ENV_BAR = 0.90  # the encoder's targets/s inside the env over one call on the same inputs
 ENCODER_BAR = 10_000  # targets/s in one batched call
 
 
@@ -47,13 +52,15 @@ class _ZeroCostEncoder(nn.Module):
 class _TimedEncoder(nn.Module):
     """Runs ``encoder`` and adds up its calls, targets and seconds while ``timing`` is True."""
 
-    def __init__(self, encoder: nn.Module):
+    def __init__(self, encoder: nn.Module, keep: int = 0):
         super().__init__()
         self.encoder = encoder
         self.out_dim = encoder.out_dim
         self.timing = False
         self.calls = self.targets = 0
         self.seconds = 0.0
+        self.keep = keep  # keep the inputs of timed calls until they hold this many env rows
+        self.inputs: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
 
     def forward(self, history, mask, targets=None):
         start = time.perf_counter()
@@ -62,7 +69,15 @@ class _TimedEncoder(nn.Module):
             self.calls += 1
             self.targets += int(targets.sum())  # StyleEncoder passes targets to this signature
             self.seconds += time.perf_counter() - start
+            if sum(len(h) for h, _, _ in self.inputs) < self.keep:
+                self.inputs.append((history, mask, targets))
         return z
+
+    def kept_inputs(self):
+        """The kept calls' inputs concatenated: ``history [M, A, T, 4], mask, targets`` (or Nones)."""
+        if not self.inputs:
+            return None, None, None
+        return tuple(torch.cat(parts) for parts in zip(*self.inputs))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,6 +96,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--layers", type=int, default=None)
     p.add_argument("--encoder-dtype", choices=("float32", "bfloat16"), default="float32",
                    help="StyleEncoder's encoder_dtype in part (a) (default float32)")
+    p.add_argument("--history-output", choices=("when_encoding", "every_step"), default="when_encoding",
+                   help="prism_transforms(history_output=...) in part (a) (default when_encoding, as training)")
     p.add_argument("--skip-env", action="store_true", help="only the encoder part, synthetic input")
     return p
 
@@ -122,15 +139,17 @@ def _time_env_steps(envs, warmup: int, steps: int, block: int, on_timing=None):
     return spent, tds
 
 
-def _time_encoder(encoder, history, mask, repeats: int, targets) -> float:
+def _time_encoder(encoder, history, mask, repeats: int, targets, statistic=min) -> float:
+    """Seconds of one ``encoder(history, mask, targets)`` call: ``statistic`` (``min`` or
+    ``statistics.median``) over ``repeats`` calls after a warm-up call."""
     with torch.no_grad():
         encoder(history, mask, targets)  # warm-up
-        best = float("inf")
+        times = []
         for _ in range(repeats):
             start = time.perf_counter()
             encoder(history, mask, targets)
-            best = min(best, time.perf_counter() - start)
-    return best
+            times.append(time.perf_counter() - start)
+    return statistic(times)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -155,35 +174,43 @@ def main(argv: list[str] | None = None) -> None:
             env = CrowdNavEnv(num_envs=n, setting=args.setting, seed=args.seed)
             if encoder_module is None:
                 return env
-            return TransformedEnv(env, prism_transforms(encoder_module, encoder_dtype=dtype))
+            return TransformedEnv(env, prism_transforms(encoder_module, encoder_dtype=dtype,
+                                                        history_output=args.history_output))
 
-        envs = [make(), make(_TimedEncoder(encoder)), make(_ZeroCostEncoder(encoder.out_dim))]
+        envs = [make(), make(_TimedEncoder(encoder, keep=n)), make(_ZeroCostEncoder(encoder.out_dim))]
         timed = envs[1].transform[1].encoder  # StyleEncoder's private copy, cast to dtype, runs
         try:
-            spent, tds = _time_env_steps(envs, args.warmup, args.steps, args.block,
-                                         on_timing=lambda: setattr(timed, "timing", True))
+            spent, _ = _time_env_steps(envs, args.warmup, args.steps, args.block,
+                                       on_timing=lambda: setattr(timed, "timing", True))
         finally:
             for env in envs:
                 env.close()
-        from prism_rl.keys import PRISM_HISTORY, PRISM_HISTORY_MASK
-
-        history, mask = tds[1][PRISM_HISTORY], tds[1][PRISM_HISTORY_MASK]
         ms = [1e3 * t / args.steps for t in spent]
         sps = [n * args.steps / t for t in spent]
         print(f"(a) CrowdNavEnv(num_envs={n}, setting={args.setting!r}), {args.steps} timed steps "
-              f"after {args.warmup} warm-up steps, encoder in {args.encoder_dtype}")
+              f"after {args.warmup} warm-up steps, encoder in {args.encoder_dtype}, "
+              f"history_output={args.history_output}")
         print(f"    bare env:                          {sps[0]:7.0f} env steps/s ({ms[0]:.1f} ms/step)")
         print(f"    + PRISM transforms:                {sps[1]:7.0f} env steps/s ({ms[1]:.1f} ms/step)"
-              f"  ratio {sps[1] / sps[0]:6.1%}  (bar: >= {RATIO_BAR:.0%})")
+              f"  ratio {sps[1] / sps[0]:6.1%}")
         print(f"    + transforms, zero-cost encoder:   {sps[2]:7.0f} env steps/s ({ms[2]:.1f} ms/step)"
-              f"  ratio {sps[2] / sps[0]:6.1%}  (the transforms' bookkeeping alone)")
+              f"  ratio {sps[2] / sps[0]:6.1%}  (the transforms' bookkeeping alone; bar: >= {BOOKKEEPING_BAR:.0%})")
         enc_ms = 1e3 * timed.seconds / args.steps
         rate = timed.targets / timed.seconds if timed.seconds else float("nan")
         print(f"    encoder inside the env: {timed.calls} calls, {timed.targets} targets "
               f"({timed.targets / args.steps:.1f} per step): {rate:.0f} targets/s, {enc_ms:.2f} ms/step")
-        spent_ms, budget = ms[1] - ms[0], ms[0] / RATIO_BAR - ms[0]
-        print(f"    per step: transforms {spent_ms:.2f} ms = encoder {enc_ms:.2f} + the rest "
-              f"{spent_ms - enc_ms:.2f}; the bar allows {budget:.2f} ms")
+        budget = ms[0] / BOOKKEEPING_BAR - ms[0]
+        print(f"    per step: bookkeeping {ms[2] - ms[0]:.2f} ms (the bar allows {budget:.2f} ms); with the "
+              f"encoder {ms[1] - ms[0]:.2f} ms = encoder {enc_ms:.2f} + the rest {ms[1] - ms[0] - enc_ms:.2f}")
+        history, mask, kept_targets = timed.kept_inputs()
+        if history is not None:
+            kept = int(kept_targets.sum())
+            # the median, not the best: the in-env rate is a mean over every call
+            t_one = _time_encoder(timed.encoder, history, mask, args.encoder_repeats, kept_targets,
+                                  statistic=statistics.median)
+            print(f"    one call on the inputs of {len(timed.inputs)} of those calls ({len(history)} env rows, "
+                  f"{kept} targets, median of {args.encoder_repeats}): {kept / t_one:.0f} targets/s; inside the "
+                  f"env: {rate / (kept / t_one):6.1%} of it (bar: >= {IN_ENV_BAR:.0%})")
     if history is None:
         a = 15
         history = torch.randn(n, a, cfg.T, 4)
@@ -192,11 +219,11 @@ def main(argv: list[str] | None = None) -> None:
     a = history.shape[-3]
     present = int(mask.any(-1).sum())
     robot_free = mask.any(-1).clone()
-    robot_free[..., 0] = False  # what StyleEncoder asks for: every present human
+    robot_free[..., 0] = False  # every present human
     targets = int(robot_free.sum())
-    source = "the env's histories" if not args.skip_env else "synthetic, 10 of 15 slots present"
-    print(f"(b) encoder, one call over {n} envs x {a} slots (best of {args.encoder_repeats}); "
-          f"{source}: {present} agents present, {targets} targets (the humans)")
+    source = "histories the encoder got inside the env" if not args.skip_env else "synthetic, 10 of 15 slots present"
+    print(f"(b) encoder, one call over {len(history)} env rows x {a} slots (best of {args.encoder_repeats}); "
+          f"{source}: {present} agents present, {targets} targets (every present human)")
     full_mask = torch.ones_like(mask)
     noise = torch.randn_like(history)
     for name, enc in (("float32", encoder), ("bfloat16", copy.deepcopy(encoder).to(torch.bfloat16))):

@@ -125,12 +125,12 @@ class StyleConfidence(StatefulTransform):
         self._forget(mask[..., None].expand(self._seen.shape))
 
     def _forget(self, targets: torch.Tensor) -> None:
-        """Restart the targets flagged by ``targets`` ``[*B, A]`` (functional updates: tensors
-        handed out in earlier tensordicts are never written to)."""
-        self._z = self._z.masked_fill(targets[..., None], 0.0)
-        self._sigma2 = self._sigma2.masked_fill(targets, 0.0)
-        self._alpha = self._alpha.masked_fill(targets, 0.0)
-        self._seen = self._seen & ~targets
+        """Restart the targets flagged by ``targets`` ``[*B, A]``. (State is updated in place: it is
+        never handed out, the outputs are copies.)"""
+        self._z.masked_fill_(targets[..., None], 0.0)
+        self._sigma2.masked_fill_(targets, 0.0)
+        self._alpha.masked_fill_(targets, 0.0)
+        self._seen &= ~targets
 
     def _update(self, data: TensorDictBase, reset_mask: torch.Tensor | None) -> TensorDictBase:
         z_raw, fresh, mask = self._read(data)
@@ -156,21 +156,12 @@ class StyleConfidence(StatefulTransform):
         """The paper's updates for the envs flagged by ``run`` (``zhat`` ``[M, A, D]``)."""
         beta = self.beta
         z, sigma2 = self._z[run], self._sigma2[run]
-        sigma2_new = (1.0 - beta) * sigma2 + beta * (zhat - z).pow(2).sum(-1)
-        z_new = (1.0 - beta) * z + beta * zhat
-        sigma2_new = torch.where(fresh, sigma2_new, sigma2)
+        sigma2_new = torch.where(fresh, (1.0 - beta) * sigma2 + beta * (zhat - z).pow(2).sum(-1), sigma2)
         seen = self._seen[run] | fresh
-        alpha = torch.exp(-sigma2_new / (2.0 * self.gamma**2)) * seen
-        updates = {
-            "_z": torch.where(fresh[..., None], z_new, z),
-            "_sigma2": sigma2_new,
-            "_alpha": alpha,
-            "_seen": seen,
-        }
-        for name, value in updates.items():
-            state = getattr(self, name).clone()
-            state[run] = value
-            setattr(self, name, state)
+        self._z[run] = torch.where(fresh[..., None], (1.0 - beta) * z + beta * zhat, z)
+        self._sigma2[run] = sigma2_new
+        self._alpha[run] = torch.exp(-sigma2_new / (2.0 * self.gamma**2)) * seen
+        self._seen[run] = seen
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__

@@ -14,8 +14,9 @@ from prism_rl.keys import (
     AGENTS_VELOCITY,
     PRISM_HISTORY,
     PRISM_HISTORY_MASK,
+    PRISM_HISTORY_WRITTEN,
 )
-from prism_rl.transforms._common import StatefulTransform, check_positive, format_key
+from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
 
 __all__ = ["TrajectoryHistory"]
 
@@ -102,7 +103,7 @@ class TrajectoryHistory(StatefulTransform):
         [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0]]
     """
 
-    _state_names = ("_frames", "_valid", "_heading", "_carry", "_ids", "_history", "_frame_index")
+    _state_names = ("_frames", "_valid", "_heading", "_carry", "_ids", "_steps", "_frame_index")
 
     def __init__(
         self,
@@ -120,9 +121,13 @@ class TrajectoryHistory(StatefulTransform):
         history_key: NestedKey = PRISM_HISTORY,
         mask_key: NestedKey = PRISM_HISTORY_MASK,
         reset_key: NestedKey | None = None,
+        encode_every: int | None = None,
+        written_key: NestedKey = PRISM_HISTORY_WRITTEN,
     ):
         owner = type(self).__name__
         self.T = check_positive(owner, "T", T, integer=True)
+        self.encode_every = None if encode_every is None else check_positive(
+            owner, "encode_every", encode_every, integer=True)
         self.dt = check_positive(owner, "dt", dt)
         if isinstance(robot_index, bool) or not isinstance(robot_index, int):
             raise ValueError(f"{owner}: robot_index must be an int slot index, got {robot_index!r}")
@@ -151,8 +156,12 @@ class TrajectoryHistory(StatefulTransform):
         self.heading_index = heading_index
         self.history_key = unravel_key(history_key)
         self.mask_key = unravel_key(mask_key)
+        self.written_key = unravel_key(written_key)
         in_keys = [k for k in self._roles().values()]
-        super().__init__(in_keys, [self.history_key, self.mask_key], reset_key)
+        out_keys = [self.history_key, self.mask_key]
+        if self.encode_every is not None:
+            out_keys.append(self.written_key)
+        super().__init__(in_keys, out_keys, reset_key)
 
     def _roles(self) -> dict[str, NestedKey]:
         roles = {"position_key": self.position_key, "valid_key": self.valid_key}
@@ -228,8 +237,8 @@ class TrajectoryHistory(StatefulTransform):
         return pos, valid, vel, ids, heading
 
     # ------------------------------------------------------------------- state
-    # All state updates are functional (new tensors, never in-place writes), so the tensors
-    # handed out in earlier tensordicts (which share the state's storage) never change.
+    # State is never handed out (the outputs are new tensors or copies), so it may be updated in
+    # place; ``_ids`` holds the env's own id tensor and is only ever replaced.
     def _allocate(self, data: TensorDictBase) -> None:
         pos = self._get(data, "position_key")
         *batch, a, _ = pos.shape
@@ -242,7 +251,7 @@ class TrajectoryHistory(StatefulTransform):
         self._heading = torch.zeros(*batch, t, 2, dtype=pos.dtype, **kw)  # robot axis per frame
         self._carry = torch.zeros(*batch, 2, dtype=pos.dtype, **kw)  # latest known robot axis
         self._ids = torch.full((*batch, a), -1, dtype=torch.int64, **kw)
-        self._history = torch.zeros(*batch, a, t, 4, dtype=pos.dtype, **kw)  # the last output
+        self._steps = torch.zeros(batch, dtype=torch.int64, **kw)  # steps since the env's reset
         self._frame_index = torch.arange(t, **kw)
 
     def _clear(self, mask: torch.Tensor) -> None:
@@ -279,6 +288,7 @@ class TrajectoryHistory(StatefulTransform):
         r = self._slot(a)
         if reset_mask is not None:
             self._push_reset_frame(reset_mask, pos, valid, vel, ids, heading, r)
+            self._steps.masked_fill_(reset_mask, 0)
         else:
             old_valid = self._valid
             same_robot = None
@@ -296,9 +306,20 @@ class TrajectoryHistory(StatefulTransform):
             self._valid = torch.cat((old_valid[..., 1:], valid[..., None]), dim=-1)
             self._heading = torch.cat((self._heading[..., 1:, :], head[..., None, :]), dim=-2)
             self._carry = head
-            self._history = self._local(self._frames, self._valid, self._heading, r)
-        data.set(self.history_key, self._history.clone())  # copies: callers may edit in place
-        data.set(self.mask_key, self._valid.clone())
+            self._steps += 1
+        if self.encode_every is None:
+            # a new tensor every step (never state): callers may edit it in place
+            data.set(self.history_key, self._local(self._frames, self._valid, self._heading, r))
+        else:
+            rows = encoder_due(self._steps, self.T, self.encode_every)
+            if reset_mask is not None:
+                rows = rows & reset_mask
+            if bool(rows.any()):  # else no history at all this step
+                history = self._frames.new_zeros(self._frames.shape[:-1] + (4,))
+                history[rows] = self._local(self._frames[rows], self._valid[rows], self._heading[rows], r)
+                data.set(self.history_key, history)
+                data.set(self.written_key, rows)
+        data.set(self.mask_key, self._valid.clone())  # the state is replaced, never edited: a copy for callers
         return data
 
     def _push_reset_frame(self, mask, pos, valid, vel, ids, heading, r) -> None:
@@ -315,18 +336,18 @@ class TrajectoryHistory(StatefulTransform):
         carry = torch.zeros(n, 2, dtype=pos.dtype, device=pos.device)
         frame, head = self._new_frame(pos[sel], valid[sel], v, frames, empty_valid, carry, h, None, r)
         frames[..., -1, :] = frame
-        valid_sel = empty_valid.clone()
+        valid_sel = empty_valid
         valid_sel[..., -1] = valid[sel]
         heading_sel = torch.zeros(n, t, 2, dtype=pos.dtype, device=pos.device)
         heading_sel[..., -1, :] = head
-        updates = {"_frames": frames, "_valid": valid_sel, "_heading": heading_sel, "_carry": head,
-                   "_history": self._local(frames, valid_sel, heading_sel, r)}
+        self._frames[sel] = frames
+        self._valid[sel] = valid_sel
+        self._heading[sel] = heading_sel
+        self._carry[sel] = head
         if ids is not None:
-            updates["_ids"] = ids.to(torch.int64)[sel]
-        for name, value in updates.items():
-            state = getattr(self, name).clone()
-            state[sel] = value
-            setattr(self, name, state)
+            state = self._ids.clone()  # may be the env's own tensor: replaced, not edited
+            state[sel] = ids.to(torch.int64)[sel]
+            self._ids = state
 
     def _local(self, frames, valid, heading, r: int) -> torch.Tensor:
         """``frames`` ``[*, A, T, 5]`` (world) -> the local-frame history ``[*, A, T, 4]``."""
@@ -399,6 +420,10 @@ class TrajectoryHistory(StatefulTransform):
         observation_spec[self.mask_key] = Binary(
             shape=agents + (self.T,), dtype=torch.bool, device=pos_spec.device
         )
+        if self.encode_every is not None:
+            observation_spec[self.written_key] = Binary(
+                shape=agents[:-1], dtype=torch.bool, device=pos_spec.device
+            )
         return observation_spec
 
     def __repr__(self) -> str:

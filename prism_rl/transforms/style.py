@@ -11,8 +11,8 @@ from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import Binary, Composite, Unbounded
 
-from prism_rl.keys import PRISM_FRESH, PRISM_HISTORY, PRISM_HISTORY_MASK, PRISM_Z_RAW
-from prism_rl.transforms._common import StatefulTransform, check_positive, format_key
+from prism_rl.keys import PRISM_FRESH, PRISM_HISTORY, PRISM_HISTORY_MASK, PRISM_HISTORY_WRITTEN, PRISM_Z_RAW
+from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
 
 __all__ = ["StyleEncoder"]
 
@@ -58,6 +58,9 @@ class StyleEncoder(StatefulTransform):
             relying on it). ``z_raw`` keeps the history's dtype.
         history_key, mask_key: inputs; z_raw_key, fresh_key: outputs.
         reset_key: the reset entry to read; default: the parent env's reset keys.
+        written_key: optional input: ``[*B]`` bool, the envs whose history rows were written this
+            step (``TrajectoryHistory(encode_every=...)`` writes only the envs due here); when
+            present, an env due here without written rows is an error (the two schedules differ).
 
     Examples:
         >>> import torch
@@ -83,6 +86,7 @@ class StyleEncoder(StatefulTransform):
         z_raw_key: NestedKey = PRISM_Z_RAW,
         fresh_key: NestedKey = PRISM_FRESH,
         reset_key: NestedKey | None = None,
+        written_key: NestedKey = PRISM_HISTORY_WRITTEN,
     ):
         owner = type(self).__name__
         if not isinstance(encoder, nn.Module):
@@ -103,6 +107,7 @@ class StyleEncoder(StatefulTransform):
         self.mask_key = unravel_key(mask_key)
         self.z_raw_key = unravel_key(z_raw_key)
         self.fresh_key = unravel_key(fresh_key)
+        self.written_key = unravel_key(written_key)
         super().__init__([self.history_key, self.mask_key], [self.z_raw_key, self.fresh_key], reset_key)
         if encoder_dtype is not None:
             if not isinstance(encoder_dtype, torch.dtype) or not encoder_dtype.is_floating_point:
@@ -119,6 +124,7 @@ class StyleEncoder(StatefulTransform):
         except (TypeError, ValueError):
             params = {}
         self._pass_targets = "targets" in params
+        self._history_dtype = torch.get_default_dtype()  # z_raw's dtype until a history or spec tells
 
     def train(self, mode: bool = True) -> StyleEncoder:
         """Switches the transform's mode; the encoder itself always stays in ``eval()`` mode."""
@@ -129,9 +135,18 @@ class StyleEncoder(StatefulTransform):
     def _roles(self) -> dict[str, NestedKey]:
         return {"history_key": self.history_key, "mask_key": self.mask_key}
 
-    def _read(self, data: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        history = self._get(data, "history_key")
+    def _read(self, data: TensorDictBase) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """``(history, mask)``; the history may be absent (``None``) on steps where no env is due
+        (``TrajectoryHistory(encode_every=...)`` writes it only then)."""
         mask = self._get(data, "mask_key")
+        history = data.get(self.history_key, None)
+        if history is None:
+            if mask.ndim < 2:
+                raise ValueError(
+                    f"{type(self).__name__}: mask_key={format_key(self.mask_key)} must have shape "
+                    f"[*, A, T], got {list(mask.shape)}"
+                )
+            return None, mask.to(torch.bool)
         if history.ndim < 3 or history.shape[-1] != 4:
             raise ValueError(
                 f"{type(self).__name__}: history_key={format_key(self.history_key)} must have "
@@ -145,23 +160,24 @@ class StyleEncoder(StatefulTransform):
         return history, mask.to(torch.bool)
 
     def _batch_of(self, data: TensorDictBase) -> torch.Size:
-        history = self._get(data, "history_key")
-        if history.ndim < 3:
-            self._read(data)  # raises the shape error
-        return history.shape[:-3]
+        if data.get(self.history_key, None) is None and data.get(self.mask_key, None) is None:
+            self._get(data, "history_key")  # raises the missing-key error
+        history, mask = self._read(data)
+        return mask.shape[:-2]
 
     def _allocate(self, data: TensorDictBase) -> None:
-        history, _ = self._read(data)
-        *batch, a, _, _ = history.shape
-        self._z_raw = torch.zeros(*batch, a, self.out_dim, dtype=history.dtype, device=history.device)
-        self._has = torch.zeros(*batch, a, dtype=torch.bool, device=history.device)  # z_raw != 0
-        self._steps = torch.zeros(batch, dtype=torch.int64, device=history.device)
+        history, mask = self._read(data)
+        *batch, a, _ = mask.shape
+        dtype = history.dtype if history is not None else self._history_dtype
+        self._z_raw = torch.zeros(*batch, a, self.out_dim, dtype=dtype, device=mask.device)
+        self._has = torch.zeros(*batch, a, dtype=torch.bool, device=mask.device)  # z_raw != 0
+        self._steps = torch.zeros(batch, dtype=torch.int64, device=mask.device)
 
     def _clear(self, mask: torch.Tensor) -> None:
-        # functional updates: tensors handed out in earlier tensordicts are never written to
-        self._z_raw = self._z_raw.masked_fill(mask[..., None, None], 0.0)
-        self._has = self._has.masked_fill(mask[..., None], False)
-        self._steps = self._steps.masked_fill(mask, -1)  # the reset frame below makes it 0
+        # state is updated in place: it is never handed out (the outputs are copies)
+        self._z_raw.masked_fill_(mask[..., None, None], 0.0)
+        self._has.masked_fill_(mask[..., None], False)
+        self._steps.masked_fill_(mask, -1)  # the reset frame below makes it 0
 
     def _robot_slot(self, num_agents: int) -> int:
         if not -num_agents <= self.robot_index < num_agents:
@@ -187,37 +203,55 @@ class StyleEncoder(StatefulTransform):
 
     def _update(self, data: TensorDictBase, reset_mask: torch.Tensor | None) -> TensorDictBase:
         history, mask = self._read(data)
-        t = history.shape[-2]
-        if history.shape[-3] != self._z_raw.shape[-2]:
+        t = mask.shape[-1]
+        if mask.shape[-2] != self._z_raw.shape[-2]:
+            key = self.history_key if history is not None else self.mask_key
             raise ValueError(
-                f"{type(self).__name__}: history_key={format_key(self.history_key)} has "
-                f"{history.shape[-3]} agent slots, the state holds {self._z_raw.shape[-2]}"
+                f"{type(self).__name__}: {'history_key' if history is not None else 'mask_key'}="
+                f"{format_key(key)} has {mask.shape[-2]} agent slots, the state holds {self._z_raw.shape[-2]}"
             )
-        steps = self._steps + 1
-        if reset_mask is not None:
-            steps = torch.where(reset_mask, steps, self._steps)
-        self._steps = steps
-        due = (steps >= t - 1) & ((steps - (t - 1)) % self.every == 0)
+        self._steps += 1 if reset_mask is None else reset_mask  # a reset call advances only the reset envs
+        due = encoder_due(self._steps, t, self.every)
         if reset_mask is not None:
             due = due & reset_mask
-        any_due = bool(due.any())
         fresh = torch.zeros(self._has.shape, dtype=torch.bool, device=self._has.device)
-        if any_due or bool(self._has.any()):
-            full = mask.sum(-1) == t  # [*B, A]: T valid frames
-            stale = self._has & ~full  # held estimates of targets that lost their full window
+        if bool(self._has.any()):
+            stale = self._has & (mask.sum(-1) != t)  # held estimates of targets that lost their full window
             if bool(stale.any()):
-                self._z_raw = self._z_raw.masked_fill(stale[..., None], 0.0)
-                self._has = self._has & full
-            if any_due:
-                fresh = due[..., None] & full & self.gate(history, mask)
-                if self.robot_index is not None:
-                    fresh[..., self._robot_slot(fresh.shape[-1])] = False
-                run = fresh.any(-1)  # the envs with at least one target to estimate
-                if bool(run.any()):
-                    self._estimate(history, mask, fresh, run)
+                self._z_raw.masked_fill_(stale[..., None], 0.0)
+                self._has &= ~stale
+        if bool(due.any()):
+            if history is None:
+                raise KeyError(
+                    f"{type(self).__name__}: history_key={format_key(self.history_key)} not found at a "
+                    f"step where envs are due for an encoder run (every={self.every}, T={t}); a "
+                    "TrajectoryHistory(encode_every=...) writes it only when its own schedule is due: "
+                    "encode_every must equal StyleEncoder(every=...), with the same T"
+                )
+            self._check_written(data, due, t)
+            # the due envs only: a full window (T valid frames) and someone within gate_radius
+            h, m = history[due], mask[due]
+            fresh_due = (m.sum(-1) == t) & self.gate(h, m)
+            if self.robot_index is not None:
+                fresh_due[..., self._robot_slot(fresh_due.shape[-1])] = False
+            if bool(fresh_due.any()):
+                fresh[due] = fresh_due
+                self._estimate(history, mask, fresh, fresh.any(-1))
         data.set(self.z_raw_key, self._z_raw.clone())  # held across steps: hand out copies
         data.set(self.fresh_key, fresh)
         return data
+
+    def _check_written(self, data: TensorDictBase, due: torch.Tensor, t: int) -> None:
+        """With a history written only for due envs (``TrajectoryHistory(encode_every=...)``), every
+        env due here must have its rows written."""
+        written = data.get(self.written_key, None)
+        if written is not None and not bool((written.to(torch.bool) | ~due).all()):
+            raise ValueError(
+                f"{type(self).__name__}: envs due for an encoder run (every={self.every}, "
+                f"T={t}) have no history "
+                f"this step ({format_key(self.written_key)} is False for them): "
+                "TrajectoryHistory(encode_every=...) must equal StyleEncoder(every=...) with the same T"
+            )
 
     def _estimate(self, history, mask, fresh, run) -> None:
         """One batched encoder call over the envs flagged by ``run`` ``[*B]``."""
@@ -232,10 +266,8 @@ class StyleEncoder(StatefulTransform):
                 f"{type(self).__name__}: encoder returned shape {list(estimate.shape)}, expected "
                 f"[M, A, out_dim={self.out_dim}] = {list(expected)} for input {list(history[run].shape)}"
             )
-        z_raw = self._z_raw.clone()
-        z_raw[run] = torch.where(fresh[run][..., None], estimate.to(z_raw.dtype), z_raw[run])
-        self._z_raw = z_raw
-        self._has = self._has | fresh
+        self._z_raw[run] = torch.where(fresh[run][..., None], estimate.to(self._z_raw.dtype), self._z_raw[run])
+        self._has |= fresh
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__
@@ -253,6 +285,7 @@ class StyleEncoder(StatefulTransform):
                 f"{list(shape[:-1])} in the observation spec, got {list(mask_spec.shape)}"
             )
         agents = shape[:-2]
+        self._history_dtype = history_spec.dtype
         if self.robot_index is not None:
             self._robot_slot(agents[-1])
         observation_spec[self.z_raw_key] = Unbounded(

@@ -142,3 +142,83 @@ def test_check_env_specs_on_crowd_nav_env():
         assert not fresh[:, :28].any() and fresh[:, 28].any()
     finally:
         env.close()
+
+
+# ------------------------------------------------ history_output="when_encoding" (issue 14)
+def _rollouts(make_env, steps, **kw):
+    """The same seeded rollout with the default and the lean history output."""
+    out = []
+    for mode in ("every_step", "when_encoding"):
+        torch.manual_seed(0)
+        env = TransformedEnv(make_env(), prism_transforms(small_encoder(), every=2, history_output=mode, **kw))
+        check_env_specs(env, seed=0)
+        env.set_seed(0)
+        out.append(env.rollout(steps, break_when_any_done=False))
+        env.close()
+    return out
+
+
+@pytest.mark.parametrize("make_env", [
+    functools.partial(LineCrowdEnv, (4,), 5, num_valid=4, episode_len=torch.tensor([7, 9, 11, 13]), respawn_every=5),
+    foreign_env,
+], ids=["crowd", "foreign_2d_batch"])
+def test_when_encoding_gives_the_same_style_outputs_without_the_history(make_env):
+    kw = {} if make_env is not foreign_env else dict(
+        gate_radius=10.0, position_key=("crowd", "xy"), valid_key=("crowd", "alive"), velocity_key=None,
+        id_key=None, robot_index=2)
+    full, lean = _rollouts(make_env, 30, **kw)
+    for key in (keys.PRISM_HISTORY_MASK, keys.PRISM_Z_RAW, keys.PRISM_FRESH, keys.PRISM_Z, keys.PRISM_ALPHA):
+        assert torch.equal(full["next", key], lean["next", key]), key
+    assert full["next", keys.PRISM_FRESH].any(), "the rollout must take estimates"
+    for key in (keys.PRISM_HISTORY, keys.PRISM_HISTORY_WRITTEN):
+        assert key not in lean["next"].keys(True), key
+        assert ("next",) + key not in lean.keys(True)
+
+
+def test_crowd_nav_env_when_encoding_matches_every_step():
+    from prism_rl.envs import CrowdNavEnv
+
+    full, lean = _rollouts(lambda: CrowdNavEnv(num_envs=3, seed=1, time_limit=4.0), 60)
+    assert full["next", "done"].any(), "the rollout must cross resets"
+    for key in (keys.PRISM_Z_RAW, keys.PRISM_FRESH, keys.PRISM_Z, keys.PRISM_ALPHA):
+        assert torch.equal(full["next", key], lean["next", key]), key
+
+
+def test_history_with_encode_every_writes_only_the_due_rows():
+    """``TrajectoryHistory(encode_every=k)``: on steps where an env is due under StyleEncoder's
+    schedule, its rows equal the every-step history and the others are zero; no history otherwise."""
+    T, every = 6, 3
+    make = functools.partial(LineCrowdEnv, (4,), 5, num_valid=4, episode_len=torch.tensor([7, 9, 11, 13]),
+                             respawn_every=5)
+    full = TransformedEnv(make(), TrajectoryHistory(T)).rollout(25, break_when_any_done=False)
+    env = TransformedEnv(make(), TrajectoryHistory(T, encode_every=every))
+    td = env.reset()
+    written = 0
+    for t in range(25):
+        out, td = env.step_and_maybe_reset(td.set("action", env.action_spec.rand()))
+        nxt, ref = out["next"], full["next", keys.PRISM_HISTORY][:, t]
+        assert torch.equal(nxt[keys.PRISM_HISTORY_MASK], full["next", keys.PRISM_HISTORY_MASK][:, t])
+        if keys.PRISM_HISTORY in nxt.keys(True):
+            rows = nxt[keys.PRISM_HISTORY_WRITTEN]
+            assert rows.any()
+            assert torch.equal(nxt[keys.PRISM_HISTORY][rows], ref[rows])
+            assert (nxt[keys.PRISM_HISTORY][~rows] == 0).all()
+            written += int(rows.sum())
+    # each env is due at T frames, then every 3 steps: 25 steps of episodes of 7-13 steps
+    assert written > 8
+
+
+@pytest.mark.parametrize("history_every, style_every", [(3, 2), (2, 3)])
+def test_mismatched_schedules_are_refused(history_every, style_every):
+    env = TransformedEnv(LineCrowdEnv((2,), 4, episode_len=50),
+                         Compose(TrajectoryHistory(6, encode_every=history_every),
+                                 StyleEncoder(small_encoder(), every=style_every), StyleConfidence()))
+    with pytest.raises((ValueError, KeyError), match=r"encode_every must equal StyleEncoder\(every=...\)"):
+        env.rollout(20)
+
+
+def test_bad_history_output_and_encode_every_are_refused():
+    with pytest.raises(ValueError, match=r"history_output='sometimes' unknown; allowed: every_step, when_encoding"):
+        prism_transforms(small_encoder(), history_output="sometimes")
+    with pytest.raises(ValueError, match=r"encode_every must be an int >= 1, got 0"):
+        TrajectoryHistory(6, encode_every=0)
