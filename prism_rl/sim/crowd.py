@@ -17,7 +17,7 @@ import numpy as np
 import pyrvo
 
 from prism_rl.sim.config import SimConfig, lerp
-from prism_rl.sim.geometry import point_box_distance
+from prism_rl.sim.geometry import clear_of_boxes
 from prism_rl.sim.scenario import Scenario, sample_circle_point, wall_boxes
 
 
@@ -126,24 +126,29 @@ class Crowd:
             robot_velocity: ``[N, 2]`` the robot's world-frame velocity during the step.
             envs: indices of the envs to advance.
         """
-        pref = self.preferred_velocity()
-        for i in envs:
+        pref = self.preferred_velocity().tolist()  # one conversion for all envs (pyrvo takes lists)
+        robot_p, robot_v = robot_position.tolist(), robot_velocity.tolist()
+        for i in np.asarray(envs).tolist():
             h = int(self.num_humans[i])
             sim = self.sims[i]
-            pref_i = pref[i, :h].tolist()
-            rp = tuple(robot_position[i].tolist())
-            rv = tuple(robot_velocity[i].tolist())
-            sim.set_agent_position(h, rp)
+            pref_i = pref[i]
+            rv = robot_v[i]
+            sim.set_agent_position(h, robot_p[i])
             sim.set_agent_velocity(h, rv)
             sim.set_agent_pref_velocity(h, rv)
+            set_pref = sim.set_agent_pref_velocity
             for j in range(h):
-                sim.set_agent_pref_velocity(j, pref_i[j])
+                set_pref(j, pref_i[j])
             sim.do_step()
-            pos, vel = self.position[i], self.velocity[i]
-            for j in range(h):
-                p = sim.get_agent_position(j)
-                v = sim.get_agent_velocity(j)
-                pos[j, 0], pos[j, 1], vel[j, 0], vel[j, 1] = p.x, p.y, v.x, v.y
+            if h:
+                get_p, get_v = sim.get_agent_position, sim.get_agent_velocity
+                state = []
+                for j in range(h):
+                    p, v = get_p(j), get_v(j)
+                    state.append((p.x, p.y, v.x, v.y))
+                state = np.asarray(state)
+                self.position[i, :h] = state[:, :2]
+                self.velocity[i, :h] = state[:, 2:]
             blind_sim = self.blind_sims[i]
             if blind_sim is not None:
                 self._step_blind(i, blind_sim, sim, pref_i)
@@ -194,7 +199,7 @@ class Crowd:
         )
         ok = np.all(np.abs(cands) <= half - clear, axis=-1)
         if len(boxes):
-            ok &= point_box_distance(cands, boxes).min(axis=1) >= clear
+            ok &= clear_of_boxes(cands, boxes, clear)
         far = ok & (np.linalg.norm(cands - current, axis=-1) >= cfg.circle_radius)
         idx = np.flatnonzero(far if far.any() else ok)
         return cands[idx[0]] if len(idx) else current.copy()

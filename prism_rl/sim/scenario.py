@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prism_rl.sim.config import SimConfig
-from prism_rl.sim.geometry import box_gap, point_box_distance
+from prism_rl.sim.geometry import boxes_apart, clear_of_boxes
 
 
 _CHUNK = 16  # candidates drawn and checked at once
@@ -116,7 +116,7 @@ def place_boxes(rng: np.random.Generator, cfg: SimConfig, count: int) -> np.ndar
             halves = sides / 2
             centres = rng.uniform(-1.0, 1.0, size=(cfg.box_tries, 2)) * (half - halves)
             candidates = np.concatenate([centres, halves], axis=1)
-            ok = np.ones(len(candidates), bool) if len(boxes) == 0 else box_gap(candidates, boxes).min(axis=1) >= gap
+            ok = boxes_apart(candidates, boxes, gap)
             if ok.any():
                 boxes = np.concatenate([boxes, candidates[np.argmax(ok)][None]], axis=0)
                 break
@@ -139,7 +139,7 @@ def _free(points: np.ndarray, boxes: np.ndarray, clearance: float, half: float) 
     inside = np.all(np.abs(points) <= half - clearance, axis=-1)
     if len(boxes) == 0:
         return inside
-    return inside & (point_box_distance(points, boxes).min(axis=1) >= clearance)
+    return inside & clear_of_boxes(points, boxes, clearance)
 
 
 def _place_robot(rng, cfg: SimConfig, boxes):

@@ -23,6 +23,9 @@ from prism_rl.sim.scenario import Scenario, wall_boxes
 #: collision filter groups: the robot collides with humans and statics, nothing else collides
 _ROBOT, _HUMAN, _STATIC = 1, 2, 4
 _PARK_Z = -50.0  # absent humans wait below the floor of their own tile
+_BOX_COLOUR = [0.55, 0.4, 0.25, 1]
+#: human bodies within robot_radius + human_radius + this of a robot are kept at their true pose (m)
+_SYNC_MARGIN = 0.1
 
 OUTCOMES = ("success", "collision_human", "collision_obstacle", "timeout")
 
@@ -97,6 +100,8 @@ class World:
         self.body_kind: dict[int, str] = {}
         self._box_shapes: dict[tuple[float, float], int] = {}  # PyBullet cannot free shapes: reuse them
         self.robot_bodies, self.human_bodies, self.box_bodies, self.goal_bodies = [], [], [], []
+        #: [N, K, 2] where each human body stands in PyBullet (arena frame; inf: parked below the floor)
+        self._human_body_xy = np.full((n, k, 2), np.inf)
         for i in range(n):
             ox, oy = self.offsets[i]
             for wall in walls:
@@ -118,35 +123,78 @@ class World:
             )
 
     def _set_boxes(self, i: int, boxes: np.ndarray) -> None:
-        cfg = self.cfg
+        """Env ``i``'s furniture as one fixed PyBullet body with a link per box.
+
+        One ``createMultiBody`` call per reset instead of one per box: body creation is the costly
+        PyBullet call on resets (a pool of per-box bodies does not help, box shapes are size-specific).
+        Each link is a collision object of its own, placed at the box's pose (the base sits at the
+        tile origin), so contacts, ray tests and renders see exactly the boxes of before.
+        """
+        cfg, cl = self.cfg, self.client
         for body in self.box_bodies[i]:
             del self.body_kind[body]
-            p.removeBody(body, physicsClientId=self.client)
+            p.removeBody(body, physicsClientId=cl)
         self.box_bodies[i] = []
+        if len(boxes) == 0:
+            return
         ox, oy = self.offsets[i]
-        for cx, cy, hw, hh in boxes:
+        shapes = []
+        for _, _, hw, hh in boxes:
             size = (round(float(hw), 6), round(float(hh), 6))
             if size not in self._box_shapes:
                 self._box_shapes[size] = self._shape(p.GEOM_BOX, halfExtents=[hw, hh, cfg.box_height / 2])
-            body = self._body(self._box_shapes[size], (ox + cx, oy + cy, cfg.box_height / 2),
-                              colour=[0.55, 0.4, 0.25, 1])
-            self.body_kind[body] = "collision_obstacle"
-            self.box_bodies[i].append(body)
+            shapes.append(self._box_shapes[size])
+        m = len(boxes)
+        z = cfg.box_height / 2
+        body = p.createMultiBody(
+            0.0, -1, -1, [float(ox), float(oy), 0.0],
+            linkMasses=[0.0] * m, linkCollisionShapeIndices=shapes, linkVisualShapeIndices=[-1] * m,
+            linkPositions=[[float(cx), float(cy), z] for cx, cy, _, _ in boxes],
+            linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * m, linkInertialFramePositions=[[0.0, 0.0, 0.0]] * m,
+            linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * m, linkParentIndices=[0] * m,
+            linkJointTypes=[p.JOINT_FIXED] * m, linkJointAxis=[[0.0, 0.0, 1.0]] * m, physicsClientId=cl,
+        )
+        for link in range(m):
+            p.setCollisionFilterGroupMask(body, link, _STATIC, _ROBOT, physicsClientId=cl)
+            p.changeVisualShape(body, link, rgbaColor=_BOX_COLOUR, physicsClientId=cl)
+        self.body_kind[body] = "collision_obstacle"
+        self.box_bodies[i].append(body)
 
-    def _sync_bodies(self, envs) -> None:
-        """Move robot and human bodies of ``envs`` to their current poses."""
+    def _sync_bodies(self, envs, everything: bool = False) -> None:
+        """Move the robot bodies of ``envs`` to their current poses, and the human bodies that can
+        touch them (all human bodies with ``everything``, e.g. before a render).
+
+        PyBullet is read only for robot contacts (penetration < 0) and renders. A human body is moved
+        when it or the human is within ``robot_radius + human_radius + _SYNC_MARGIN`` of the robot:
+        bodies left behind are farther than that from the robot, as are the humans they stand for,
+        so robot contacts are exactly those of a fully synchronised scene at a fraction of the
+        ``resetBasePositionAndOrientation`` calls (most humans are far from the robot).
+        """
         cfg, cl = self.cfg, self.client
+        envs = np.asarray(list(envs), dtype=np.int64)
+        if len(envs) == 0:
+            return
         reset_pose = p.resetBasePositionAndOrientation
         hz, rz = cfg.human_height / 2, cfg.robot_height / 2
-        for i in envs:
+        for i in envs.tolist():
             ox, oy = self.offsets[i]
             x, y = self.robot_position[i]
             quat = p.getQuaternionFromEuler((0.0, 0.0, float(self.robot_heading[i])))
             reset_pose(self.robot_bodies[i], (ox + x, oy + y, rz), quat, physicsClientId=cl)
-            pos = self.crowd.position[i]
-            bodies = self.human_bodies[i]
-            for j in range(int(self.crowd.num_humans[i])):
-                reset_pose(bodies[j], (ox + pos[j, 0], oy + pos[j, 1], hz), (0, 0, 0, 1), physicsClientId=cl)
+        pos, placed = self.crowd.position[envs], self._human_body_xy[envs]
+        move = self.crowd.present[envs] & (pos != placed).any(-1)
+        if not everything:
+            reach = cfg.robot_radius + cfg.human_radius + _SYNC_MARGIN
+            robot = self.robot_position[envs, None]
+            with np.errstate(invalid="ignore"):  # inf - inf for parked bodies: not near
+                near = (np.linalg.norm(pos - robot, axis=-1) < reach) | (np.linalg.norm(placed - robot, axis=-1) < reach)
+            move &= near
+        for a, j in zip(*np.nonzero(move)):
+            i = int(envs[a])
+            ox, oy = self.offsets[i]
+            px, py = pos[a, j]
+            reset_pose(self.human_bodies[i][j], (ox + px, oy + py, hz), (0, 0, 0, 1), physicsClientId=cl)
+            self._human_body_xy[i, j] = (px, py)
 
     def robot_contacts(self, envs) -> dict[str, np.ndarray]:
         """PyBullet contacts of each robot: ``{"collision_human": [N] bool, "collision_obstacle": [N] bool}``."""
@@ -213,6 +261,7 @@ class World:
                 p.changeVisualShape(body, -1, rgbaColor=stiffness_colour(self.crowd.stiffness[i, j]), physicsClientId=cl)
             else:
                 p.resetBasePositionAndOrientation(body, (ox, oy, _PARK_Z), (0, 0, 0, 1), physicsClientId=cl)
+                self._human_body_xy[i, j] = np.inf
         gx, gy = self.robot_goal[i]
         p.resetBasePositionAndOrientation(self.goal_bodies[i], (ox + gx, oy + gy, 0.005), (0, 0, 0, 1),
                                           physicsClientId=cl)
@@ -224,7 +273,7 @@ class World:
         self._build_bodies(wall_boxes(self.cfg))
         for i in range(self.num_envs):
             self._dress(i)
-        self._sync_bodies(range(self.num_envs))
+        self._sync_bodies(range(self.num_envs), everything=True)
 
     # ------------------------------------------------------------------- step
     def apply_action(self, action: np.ndarray) -> None:
@@ -354,6 +403,7 @@ class World:
     def render(self, i: int = 0, width: int = 256, height: int = 256) -> np.ndarray:
         """Top-down RGB image ``[height, width, 3]`` uint8 of env ``i`` from a PyBullet camera."""
         cfg = self.cfg
+        self._sync_bodies([i], everything=True)
         ox, oy = self.offsets[i]
         eye_z = 10.0 * cfg.arena_size  # far away and narrow: close to an orthographic view
         half_view = cfg.arena_size / 2 + cfg.wall_thickness

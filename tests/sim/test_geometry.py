@@ -4,7 +4,15 @@ import numpy as np
 import pybullet as p
 
 from prism_rl.sim import World, make_config, sample_scenario, wall_boxes
-from prism_rl.sim.geometry import cast_rays, line_of_sight, point_box_distance
+from prism_rl.sim.geometry import (
+    _ray_box,
+    box_gap,
+    boxes_apart,
+    cast_rays,
+    clear_of_boxes,
+    line_of_sight,
+    point_box_distance,
+)
 from prism_rl.sim.world import _STATIC
 
 
@@ -112,3 +120,47 @@ def test_lidar_matches_pybullet_raytest_on_100_scenes():
     assert np.mean(errors < 1e-3) >= 0.999, f"only {np.mean(errors < 1e-3):.4%} of rays within 1 mm"
     assert normal_errors.max() < 2e-3, f"max surface disagreement {normal_errors.max():.2e} m"
     assert excluded / total < 0.1, f"{excluded} of {total} rays hit near a corner: too few compared"
+
+
+def _random_boxes(rng, count):
+    return np.concatenate([rng.uniform(-4, 4, (count, 2)), rng.uniform(0.05, 1.5, (count, 2))], axis=1)
+
+
+def test_compiled_clearance_tests_match_the_numpy_reference_bit_for_bit():
+    """``clear_of_boxes`` / ``boxes_apart`` are the threshold tests of ``point_box_distance`` /
+    ``box_gap``, with points on the threshold and inside boxes among the cases."""
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        boxes = _random_boxes(rng, int(rng.integers(0, 12)))
+        points = rng.uniform(-5, 5, (300, 2))
+        if len(boxes):  # points exactly on the threshold: a face shifted out by the clearance
+            points[:len(boxes), 0] = boxes[:, 0] + boxes[:, 2] + 0.25
+            points[:len(boxes), 1] = boxes[:, 1]
+            expected = point_box_distance(points, boxes).min(axis=1) >= 0.25
+        else:
+            expected = np.ones(len(points), bool)
+        np.testing.assert_array_equal(clear_of_boxes(points, boxes, 0.25), expected)
+        cands = _random_boxes(rng, 100)
+        expected = box_gap(cands, boxes).min(axis=1) >= 0.5 if len(boxes) else np.ones(100, bool)
+        np.testing.assert_array_equal(boxes_apart(cands, boxes, 0.5), expected)
+
+
+def test_cast_rays_is_the_per_ray_slab_test_bit_for_bit():
+    """The box-major caster gives exactly what one ``_ray_box`` test per ray and box gives."""
+    rng = np.random.default_rng(1)
+    n, r = 3, 24
+    boxes = np.stack([_random_boxes(rng, 6) for _ in range(n)])
+    boxes[0, 0] = (0.0, 0.0, 0.5, 0.5)  # an origin inside a box: range 0
+    origins = np.stack([np.zeros(2), rng.uniform(-3, 3, 2), rng.uniform(-3, 3, 2)])
+    headings = np.array([0.0, np.pi / 2, rng.uniform(-np.pi, np.pi)])  # axis-parallel rays too
+    angles = np.arange(r) * 2 * np.pi / r
+    num = np.array([6, 4, 0])
+    ours = cast_rays(origins, headings, angles, boxes, num, 25.0)
+    for i in range(n):
+        for k in range(r):
+            a = headings[i] + angles[k]
+            best = 25.0
+            for b in range(num[i]):
+                best = min(best, _ray_box(origins[i, 0], origins[i, 1], np.cos(a), np.sin(a), *boxes[i, b]))
+            assert ours[i, k] == best, (i, k)
+    assert (ours[0] == 0.0).all() and (ours[2] == 25.0).all()
