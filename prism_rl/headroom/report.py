@@ -73,6 +73,8 @@ def group_cells(cells: Sequence[dict]) -> list[dict[str, Any]]:
         g["cells"][model] = cell
     sims = [g["sim"] for g in groups.values()]
     varying = sorted(k for k in sims[0] if len({json.dumps(s.get(k), default=str) for s in sims}) > 1)
+    if "setting" in varying:  # a setting's own counts go by its name
+        varying = [k for k in varying if k not in ("num_humans", "num_boxes")]
     shown = [k for k in ("setting", "robot_visible_fraction", "goal_distance") if k not in varying] if len(sims) == 1 else []
     out = []
     for g in groups.values():
