@@ -71,5 +71,4 @@ hydra:
     dir: ${outputs}/${sweep_name}
     subdir: ${job_name}
   job:
-    name: cli             # Hydra job name: the log file <job dir>/cli.log (as before the pre-flight moved hydra.main)
     chdir: false

@@ -47,5 +47,4 @@ hydra:
     dir: outputs/policy_multirun
     subdir: ${run_name}
   job:
-    name: policy   # Hydra job name (policy.log, launcher jobs), as before the trainer became train/ppo.py
     chdir: false

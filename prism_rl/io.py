@@ -10,10 +10,12 @@ import hashlib
 import io
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_torch_save", "file_sha256"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_torch_save", "file_sha256",
+           "content_sha256"]
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -60,3 +62,43 @@ def file_sha256(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
         for block in iter(lambda: f.read(chunk), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def content_sha256(obj: Any) -> str:
+    """Hex sha256 of a nested payload's *content*: mappings in sorted key order, lists and tuples in
+    order, tensors (and numpy arrays) by dtype, shape and bytes, other leaves by ``repr``.
+
+    The same content gives the same digest however it was serialised (``torch.save`` round trips,
+    memory-mapped copies), so it is stored inside checkpoints and dataset metadata and checked on load.
+    """
+    digest = hashlib.sha256()
+    _feed(digest, obj)
+    return digest.hexdigest()
+
+
+def _feed(digest, obj: Any) -> None:
+    if isinstance(obj, Mapping):
+        digest.update(b"{")
+        for key in sorted(obj, key=repr):
+            digest.update(repr(key).encode() + b":")
+            _feed(digest, obj[key])
+        digest.update(b"}")
+    elif isinstance(obj, (list, tuple)):
+        digest.update(b"[")
+        for item in obj:
+            _feed(digest, item)
+            digest.update(b",")
+        digest.update(b"]")
+    elif hasattr(obj, "detach") and hasattr(obj, "dtype"):  # a torch tensor
+        import torch
+
+        t = obj.detach().cpu().contiguous()
+        digest.update(f"tensor:{t.dtype}:{tuple(t.shape)}:".encode())
+        digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    elif hasattr(obj, "tobytes") and hasattr(obj, "dtype"):  # a numpy array
+        import numpy as np
+
+        a = np.ascontiguousarray(obj)
+        digest.update(f"array:{a.dtype}:{a.shape}:".encode() + a.tobytes())
+    else:
+        digest.update(f"{type(obj).__name__}:{obj!r}".encode())

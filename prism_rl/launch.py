@@ -176,7 +176,7 @@ def remove_failed_sweeps() -> None:
 
 
 def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None], Any],
-              task: Callable[[Any, Path], Any], argv: Sequence[str] | None = None) -> None:
+              task: Callable[[Any, Path], Any], argv: Sequence[str] | None = None, job_name: str | None = None) -> None:
     """Run ``task(validate(values, job_dir), job_dir)`` for every Hydra job of ``conf/<config_name>.yaml``.
 
     Args:
@@ -186,12 +186,16 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
             ``ValueError`` / ``TypeError`` / ``FileExistsError`` / ``FileNotFoundError`` naming the field.
         task: runs one job.
         argv: the command line (default ``sys.argv[1:]``).
+        job_name: Hydra's job name (the log file ``<job dir>/<job_name>.log``) unless the command line
+            sets ``hydra.job.name``; default: Hydra's (the name of this module).
     """
     import hydra
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig, OmegaConf
 
     argv = list(sys.argv[1:] if argv is None else argv)
+    if job_name and not any(a.lstrip("+~").startswith("hydra.job.name=") for a in argv):
+        argv.append(f"hydra.job.name={job_name}")
     preflight(prog, config_name, validate, argv)
 
     @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base=None)

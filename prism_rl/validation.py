@@ -35,7 +35,7 @@ Examples:
     ...
     prism_rl.validation.ConfigError: 2 bad config values:
       demo.steps=0 must be an integer > 0
-      demo.span=(3.0, 1.0) must be a pair (min, max) with min >= 0.0 and min <= max
+      demo.span=(3.0, 1.0) must be a pair (min, max) with min >= 0 and min <= max
 """
 
 from __future__ import annotations
@@ -222,7 +222,10 @@ def _hints(cls) -> dict[str, Any]:
 
 # =============================================================================== checker
 def _fmt_bound(v) -> str:
-    return repr(v) if isinstance(v, str) else f"{v}"
+    """A bound in a message: ``0.0`` -> ``0``, ``1e-06`` -> ``1e-06``, strings quoted."""
+    if isinstance(v, str):
+        return repr(v)
+    return f"{v:g}" if isinstance(v, float) else f"{v}"
 
 
 class Checker:
@@ -315,12 +318,13 @@ class Checker:
 
     def at_least(self, name: str, lo: float) -> None:
         v = self.value(name)
-        self.require(v >= lo, name, f"must be {self._kind(v)}>= {lo}")
+        self.require(v >= lo, name, f"must be {self._kind(v)}>= {_fmt_bound(lo)}")
 
     def in_range(self, name: str, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> None:
         v = self.value(name)
         ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-        self.require(ok, name, f"must be in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}")
+        self.require(ok, name, f"must be in {'(' if lo_open else '['}{_fmt_bound(lo)}, {_fmt_bound(hi)}"
+                               f"{')' if hi_open else ']'}")
 
     def one_of(self, name: str, choices: Sequence[Any]) -> None:
         self.require(self.value(name) in choices, name,
@@ -336,10 +340,10 @@ class Checker:
         parts = []
         if lo is not None:
             ok = ok and (a > lo if lo_open else a >= lo)
-            parts.append(f"{first} {'>' if lo_open else '>='} {lo}")
+            parts.append(f"{first} {'>' if lo_open else '>='} {_fmt_bound(lo)}")
         if hi is not None:
             ok = ok and b <= hi
-            parts.append(f"{second} <= {hi}")
+            parts.append(f"{second} <= {_fmt_bound(hi)}")
         parts.append(f"{first} {'<' if strict else '<='} {second}")
         self.require(ok, name, f"must be a pair ({first}, {second}) with {' and '.join(parts)}")
 

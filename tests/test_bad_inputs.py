@@ -21,18 +21,18 @@ ENV_CASES = [
     ({"time_limit": 0.05}, "time_limit=0.05 must be >= dt=0.1"),
     ({"reward_collision": NAN}, "reward_collision=nan must be finite"),
     ({"reward_goal": -INF}, "reward_goal=-inf must be finite"),
-    ({"time_horizon": (10, 2)}, "time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0.0"),
-    ({"time_horizon": (0, 2)}, "time_horizon=(0.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0.0"),
-    ({"safety_buffer": (-1, -1)}, "safety_buffer=(-1.0, -1.0) must be a pair (aggressive, cautious) with aggressive >= 0.0"),
+    ({"time_horizon": (10, 2)}, "time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0"),
+    ({"time_horizon": (0, 2)}, "time_horizon=(0.0, 2.0) must be a pair (aggressive, cautious) with aggressive > 0"),
+    ({"safety_buffer": (-1, -1)}, "safety_buffer=(-1.0, -1.0) must be a pair (aggressive, cautious) with aggressive >= 0"),
     ({"neighbor_dist": (NAN, NAN)}, "neighbor_dist=(nan, nan) must be a list of 2 finite numbers"),
     ({"neighbor_dist": (5,)}, "neighbor_dist=(5,) must be a list of 2 finite numbers"),
-    ({"stiffness_range": (0.2, 1.5)}, "stiffness_range=(0.2, 1.5) must be a pair (min, max) with min >= 0.0 and max <= 1.0"),
+    ({"stiffness_range": (0.2, 1.5)}, "stiffness_range=(0.2, 1.5) must be a pair (min, max) with min >= 0 and max <= 1"),
     ({"box_side_min": 3.0, "box_side_max": 1.0}, "box_side_min=3.0 must be <= box_side_max=1.0"),
     ({"box_side_min": 0.0}, "box_side_min=0.0 must be > 0"),
-    ({"box_shrink": 1.5}, "box_shrink=1.5 must be in (0.0, 1.0]"),
+    ({"box_shrink": 1.5}, "box_shrink=1.5 must be in (0, 1]"),
     ({"goal_tolerance": 100.0}, "goal_tolerance=100.0 must be < the smallest goal_distance=5.0"),
     ({"goal_distance": (20, 30)}, "goal_distance=(20.0, 30.0) min must be <= 11.087 m"),
-    ({"goal_distance": (6, 5)}, "goal_distance=(6.0, 5.0) must be a pair (min, max) with min > 0.0 and min <= max"),
+    ({"goal_distance": (6, 5)}, "goal_distance=(6.0, 5.0) must be a pair (min, max) with min > 0 and min <= max"),
     ({"num_humans": [5]}, "num_humans=[5] must be a list of 2 integers"),
     ({"num_humans": 5}, "num_humans=5 must be a list of 2 integers"),
     ({"num_humans": (2.5, 4)}, "num_humans=(2.5, 4) must be a list of 2 integers"),
@@ -43,7 +43,7 @@ ENV_CASES = [
     ({"lidar_rays": "90"}, "lidar_rays='90' must be an integer"),
     ({"lidar_rays": 0}, "lidar_rays=0 must be an integer > 0"),
     ({"lidar_range": -1.0}, "lidar_range=-1.0 must be > 0"),
-    ({"robot_visible_fraction": 1.2}, "robot_visible_fraction=1.2 must be in [0.0, 1.0]"),
+    ({"robot_visible_fraction": 1.2}, "robot_visible_fraction=1.2 must be in [0, 1]"),
     ({"robot_radius": 5.0}, "robot_box_clearance=0.4 + robot_radius=5.0 must be < arena_size / 2 = 4.5"),
     ({"circle_radius": 6.0}, "circle_radius=6.0 must be < arena_size / 2 = 4.5"),
     ({"human_max_neighbors": -1}, "human_max_neighbors=-1 must be an integer >= 0"),
@@ -130,8 +130,15 @@ EVAL_CASES = [
 
 
 def _refused(main, argv, tmp_path, capsys) -> str:
+    """Run a command in-process; it must exit with status 2 in the pre-flight and write nothing."""
+    import hydra
+
+    def never(*args, **kwargs):
+        pytest.fail(f"{argv}: the pre-flight let it through; Hydra would start the job")
+
     before = sorted(tmp_path.rglob("*"))
-    with pytest.raises(SystemExit) as exit_info:
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(SystemExit) as exit_info:
+        mp.setattr(hydra, "main", never)
         main(argv)
     assert exit_info.value.code == 2
     assert sorted(tmp_path.rglob("*")) == before, "a refused command wrote files"
@@ -161,3 +168,135 @@ def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path,
     assert exit_info.value.code == 1
     assert sorted(tmp_path.rglob("*")) == [bad]
     assert "refusing to load" in capsys.readouterr().err
+
+
+#: ``prism-train`` overrides refused before Hydra writes anything
+TRAIN_CASES = [
+    (["ppo.lr=abc"], "ppo.lr='abc' must be a finite number"),
+    (["ppo.lr=-1e-3"], "ppo.lr=-0.001 must be > 0"),
+    (["ppo.gamma=1.5"], "ppo.gamma=1.5 must be in (0, 1]"),
+    (["ppo.minibatches=3"], "ppo.minibatches=3 must divide ppo.num_envs=32"),
+    (["ppo.clip_value=maybe"], "ppo.clip_value='maybe' must be true or false"),
+    (["env.num_humans=[5]"], "env.num_humans=[5] must be a list of 2 integers"),
+    (["progress=yes"], "progress='yes' must be true or false"),
+    (["eval.seed=abc"], "eval.seed='abc' must be an integer"),
+    (["eval.seed=0"], "eval.seed=0 must differ from seed=0"),
+    (["resume=maybe"], "resume='maybe' unknown; allowed: false, true, auto"),
+    (["resume=true"], "resume=true but there is no checkpoint to continue"),
+    (["run_name="], "run_name='' must be a non-empty name"),
+    (["run_name=.."], "run_name='..' must be a plain name"),
+    (["run_name=a/b"], "run_name='a/b' must be a plain name"),
+    (["total_frames=1.5"], "total_frames=1.5 must be an integer"),
+    (["total_frames=0"], "total_frames=0 must be an integer >= 1"),
+    (["seed=-1"], "seed=-1 must be an integer >= 0"),
+    (["device=gpu"], "device='gpu' unknown; allowed: cpu, cuda, cuda:<index>"),
+    (["collector=fast"], "collector='fast' unknown; allowed: sync, async"),
+    (["torch_threads=-1"], "torch_threads=-1 must be an integer >= 0"),
+    (["+env.dt=inf"], "env.dt=inf must be finite"),
+    (["+env.reward_collision=nan"], "env.reward_collision=nan must be finite"),
+    (["+env.time_horizon=[10,2]"], "env.time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious)"),
+    (["+env.safety_buffer=[-1,-1]"], "env.safety_buffer=(-1.0, -1.0) must be a pair (aggressive, cautious)"),
+    (["+env.neighbor_dist=[nan,nan]"], "env.neighbor_dist=[nan, nan] must be a list of 2 finite numbers"),
+    (["+env.box_side_min=3", "+env.box_side_max=1"], "env.box_side_min=3.0 must be <= box_side_max=1.0"),
+    (["+env.goal_tolerance=100"], "env.goal_tolerance=100.0 must be < the smallest goal_distance=5.0"),
+    (["+env.lidar_rays=10"], "env.lidar_rays=10 is too few rays for the policy's LiDAR Conv1d stack"),
+    (["+policy.lidar_rays=90"], "policy.lidar_rays=90 differs from env.lidar_rays=180"),
+    (["+env.action_space=continuous"], "policy.action_head='discrete' needs env.action_space='discrete'"),
+    (["+env.lidar_beams=3"], "env: unknown env option(s) ['lidar_beams']"),
+    (["policy.gru_hidden=0"], "policy.gru_hidden=0 must be an integer > 0"),
+    (["policy.lidar_scale=nan"], "policy.lidar_scale=nan must be finite"),
+    (["policy=prism"], "policy=prism needs encoder.checkpoint=<path of a phase-1 encoder>"),
+    (["policy=prism", "encoder.checkpoint=/no/such.pt"], "encoder.checkpoint='/no/such.pt': no such file"),
+    (["policy=prism", "encoder.untrained=true", "+prism.every=0"], "StyleEncoder: every must be an int >= 1"),
+    (["policy=prism", "encoder.untrained=true", "+prism.bogus=1"], "prism={'bogus': 1} has unknown option(s)"),
+    (["policy=prism", "encoder.untrained=true", "+encoder.config.d_model=abc"], "PrismEncoderConfig.d_model='abc'"),
+    (["-m", "seed=0,1", "ppo.lr=0.1,abc"], "ppo.lr='abc' must be a finite number (job seed=0 ppo.lr=abc"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", TRAIN_CASES, ids=[" ".join(o) for o, _ in TRAIN_CASES])
+def test_prism_train_refuses_before_writing(overrides, message, tmp_path, capsys):
+    from prism_rl.train.ppo import main
+
+    argv = [*overrides, f"hydra.run.dir={tmp_path / 'run'}", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    err = _refused(main, argv, tmp_path, capsys)
+    assert "prism-train: error: " in err and message in err
+
+
+def test_prism_train_refuses_an_existing_run_without_resume(tmp_path, capsys):
+    from prism_rl.train.ppo import main
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").write_bytes(b"x")
+    err = _refused(main, [f"hydra.run.dir={run}"], tmp_path, capsys)
+    assert "last.pt exists: pass resume=true (or resume=auto)" in err
+
+
+#: ``prism-train-encoder`` overrides refused before anything is written
+ENCODER_CASES = [
+    (["epochs=0"], "epochs=0 must be an integer >= 1"),
+    (["seed=abc"], "seed='abc' must be an integer"),
+    (["optim.lr=nan"], "optim.lr=nan must be finite"),
+    (["optim.betas=[0.9]"], "optim.betas=[0.9] must be a list of 2 finite numbers"),
+    (["schedule.name=step"], "schedule.name='step' unknown; allowed: cosine, linear, constant"),
+    (["objective.recon_weight=inf"], "objective.recon_weight=inf must be finite"),
+    (["encoder.d_model=abc"], "encoder.d_model='abc' must be an integer"),
+    (["+encoder.T=10"], "encoder.T=10 must equal data.history=30"),
+    (["recon_units=metres"], "recon_units='metres' unknown; allowed: raw, standardized"),
+    (["progress=yes"], "progress='yes' must be true or false"),
+    (["+data.env.dt=inf"], "data.env.dt=inf must be finite"),
+    (["data.split=[0.5,0.2,0.2]"], "data.split=(0.5, 0.2, 0.2) must be three fractions"),
+    (["data.path=/no/such/dataset", "data.build_if_missing=false"], "no interaction dataset at /no/such/dataset"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", ENCODER_CASES, ids=[" ".join(o) for o, _ in ENCODER_CASES])
+def test_prism_train_encoder_refuses_before_writing(overrides, message, tmp_path, capsys):
+    from prism_rl.train.encoder import main
+
+    argv = [f"data.path={tmp_path / 'data'}", "data.build_if_missing=true", *overrides,
+            f"hydra.run.dir={tmp_path / 'run'}"]
+    err = _refused(main, argv, tmp_path, capsys)
+    assert "prism-train-encoder: error: " in err and message in err
+
+
+#: ``prism-build-interactions`` overrides refused before anything is written
+DATA_CASES = [
+    (["data.num_samples=0"], "data.num_samples=0 must be an integer >= 1"),
+    (["data.num_envs=two"], "data.num_envs='two' must be an integer"),
+    (["data.interaction_radius=-1"], "data.interaction_radius=-1.0 must be > 0 or null"),
+    (["data.behaviour.epsilon=2"], "data.behaviour.epsilon=2.0 must be in [0, 1]"),
+    (["data.behaviour.heading_noise_corr=nan"], "data.behaviour.heading_noise_corr=nan must be finite"),
+    (["data.overwrite=maybe"], "data.overwrite='maybe' must be true or false"),
+    (["data.setting=crowded"], "data.env.setting='crowded' is unknown"),
+    (["+data.env.time_horizon=[10,2]"], "data.env.time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious)"),
+    (["+data.behaviour.eps=0.1"], "unknown data.behaviour option(s) ['eps']"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", DATA_CASES, ids=[" ".join(o) for o, _ in DATA_CASES])
+def test_prism_build_interactions_refuses_before_writing(overrides, message, tmp_path, capsys):
+    from prism_rl.data.interactions import main
+
+    err = _refused(main, [f"data.path={tmp_path / 'data'}", *overrides, f"hydra.run.dir={tmp_path / 'run'}"],
+                   tmp_path, capsys)
+    assert "prism-build-interactions: error: " in err and message in err
+
+
+def test_prism_build_interactions_never_overwrites_silently(tmp_path, capsys):
+    from prism_rl.data.interactions import main
+
+    (tmp_path / "data").mkdir()
+    err = _refused(main, [f"data.path={tmp_path / 'data'}", f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, capsys)
+    assert "exists; pass overwrite=True (data.overwrite=true) to rebuild it" in err
+
+
+def test_a_scene_that_cannot_be_placed_is_a_config_error(tmp_path, capsys):
+    from prism_rl.eval.cli import eval_main
+    from prism_rl.sim import env_config
+
+    with pytest.raises(ConfigError, match=r"env.num_boxes=\(60, 60\) with env.num_humans=\(5, 9\) cannot be placed"):
+        env_config({"setting": "train", "num_boxes": [60, 60]})
+    err = _refused(eval_main, ["variant=goal", "env.num_boxes=[60,60]", f"outputs={tmp_path / 'out'}"], tmp_path, capsys)
+    assert "cannot be placed" in err

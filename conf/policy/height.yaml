@@ -17,7 +17,7 @@ human_heads: 8
 human_out_dim: 64
 attn_dim: 64
 crowd_out_dim: 32
-lidar_rays: 180
+# lidar_rays: not set here: the LiDAR input size is the env's (env.lidar_rays), see TrainConfig
 lidar_scale: 5.0           # metres; LiDAR ranges are divided by this before the convolutions
 lidar_channels: [16, 32, 32, 32]
 lidar_kernels: [10, 5, 5, 5]

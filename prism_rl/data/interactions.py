@@ -39,8 +39,9 @@ import json
 import math
 import os
 import shutil
-import tempfile
 import sys
+import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -49,9 +50,13 @@ import torch
 from tensordict import TensorDict
 
 from prism_rl import keys
+from prism_rl.io import content_sha256
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, unknown_fields
 
 __all__ = [
     "FORMAT_VERSION",
+    "DatasetError",
+    "check_dataset",
     "SPLITS",
     "BehaviourConfig",
     "InteractionDataConfig",
@@ -98,16 +103,13 @@ class BehaviourConfig:
     heading_noise_corr: float = 0.97
     epsilon: float = 0.1
 
-    def validate(self) -> "BehaviourConfig":
-        if not 0.0 < self.cruise_speed <= 1.0:
-            raise ValueError(f"behaviour.cruise_speed={self.cruise_speed} must be in (0, 1]")
-        for name in ("heading_gain", "avoid_range", "avoid_gain", "slide_gain", "stop_range", "heading_noise_std"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"behaviour.{name}={getattr(self, name)} must be >= 0")
-        if not 0.0 <= self.heading_noise_corr < 1.0:
-            raise ValueError(f"behaviour.heading_noise_corr={self.heading_noise_corr} must be in [0, 1)")
-        if not 0.0 <= self.epsilon <= 1.0:
-            raise ValueError(f"behaviour.epsilon={self.epsilon} must be in [0, 1]")
+    def validate(self, prefix: str = "data.behaviour.") -> "BehaviourConfig":
+        c = Checker(self, prefix).types()
+        c.in_range("cruise_speed", 0.0, 1.0, lo_open=True)
+        c.nonnegative("heading_gain", "avoid_range", "avoid_gain", "slide_gain", "stop_range", "heading_noise_std")
+        c.in_range("heading_noise_corr", 0.0, 1.0, hi_open=True)
+        c.in_range("epsilon", 0.0, 1.0)
+        c.done()
         return self
 
 
@@ -148,20 +150,28 @@ class InteractionDataConfig:
     progress: bool = True
     behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)
 
-    def validate(self) -> "InteractionDataConfig":
+    def validate(self, prefix: str = "data.") -> "InteractionDataConfig":
+        """Every field (:mod:`prism_rl.validation`), ``env`` as a :class:`~prism_rl.sim.SimConfig` of
+        ``setting``, and ``behaviour``; one ``ConfigError`` lists every problem."""
+        from prism_rl.sim import env_config
+
+        c = Checker(self, prefix).types(skip=("behaviour",))
+        c.nested("behaviour")
         for name in ("num_samples", "num_envs", "history", "stride", "max_env_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"data.{name}={value!r} must be an integer >= 1")
-        if self.interaction_radius is not None and not self.interaction_radius > 0:
-            raise ValueError(f"data.interaction_radius={self.interaction_radius} must be > 0 or null")
-        split = tuple(float(s) for s in self.split)
-        if len(split) != 3 or min(split) < 0 or not math.isclose(sum(split), 1.0, abs_tol=1e-6) or split[0] <= 0:
-            raise ValueError(
-                f"data.split={self.split} must be three fractions (train, val, test) >= 0 summing to 1, train > 0"
-            )
-        self.split = split
-        self.behaviour.validate()
+            c.at_least(name, 1)
+        c.nonnegative("seed")
+        c.require(self.interaction_radius is None or self.interaction_radius > 0, "interaction_radius",
+                  "must be > 0 or null")
+        split = self.split
+        c.require(min(split) >= 0 and math.isclose(sum(split), 1.0, abs_tol=1e-6) and split[0] > 0, "split",
+                  "must be three fractions (train, val, test) >= 0 summing to 1, train > 0")
+        try:
+            env_config({**self.env, "setting": self.setting}, f"{prefix}env.")
+        except UnknownFieldError:
+            raise
+        except ConfigError as err:
+            c.add(err)
+        c.done()
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -180,24 +190,16 @@ class InteractionDataConfig:
 
 
 def config_from_dict(values: dict[str, Any] | None) -> InteractionDataConfig:
-    """:class:`InteractionDataConfig` from a plain (e.g. Hydra) dict; unknown keys raise ``TypeError``
-    naming the valid ones."""
+    """:class:`InteractionDataConfig` from a plain (e.g. Hydra) dict, validated; unknown keys raise
+    :class:`~prism_rl.validation.UnknownFieldError` (a ``TypeError``) naming the valid ones."""
     values = dict(values or {})
-    names = {f.name for f in dataclasses.fields(InteractionDataConfig)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise TypeError(f"unknown data option(s) {unknown}; valid options: {', '.join(sorted(names))}")
-    behaviour = dict(values.pop("behaviour", None) or {})
-    bnames = {f.name for f in dataclasses.fields(BehaviourConfig)}
-    bunknown = sorted(set(behaviour) - bnames)
-    if bunknown:
-        raise TypeError(
-            f"unknown data.behaviour option(s) {bunknown}; valid options: {', '.join(sorted(bnames))}"
-        )
-    if "split" in values:
-        values["split"] = tuple(values["split"])
-    if "env" in values:
-        values["env"] = dict(values["env"] or {})
+    unknown_fields(InteractionDataConfig, values, "data", what="data option")
+    behaviour = values.pop("behaviour", None) or {}
+    if not isinstance(behaviour, Mapping):
+        raise ConfigError(f"data.behaviour={behaviour!r} must be a mapping of BehaviourConfig fields")
+    unknown_fields(BehaviourConfig, behaviour, "data.behaviour", what="data.behaviour option")
+    if values.get("env") is None:
+        values.pop("env", None)
     return InteractionDataConfig(behaviour=BehaviourConfig(**behaviour), **values).validate()
 
 
@@ -448,6 +450,7 @@ def save_dataset(
                 "frames": int(td.batch_size[0]),
                 "targets": int(td["target"].sum()),
                 "episodes": int(td["episode"].unique().numel()),
+                "sha256": content_sha256(td.to_dict()),
             }
         (tmp / "config.yaml").write_text(_yaml_dump(cfg.to_dict()))
         (tmp / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
@@ -562,13 +565,18 @@ def _read_config(path: Path) -> dict[str, Any]:
     return OmegaConf.to_container(OmegaConf.load(path / "config.yaml"), resolve=True)
 
 
-def load_dataset(
-    path: str | Path, splits=SPLITS, expected: InteractionDataConfig | None = None
-) -> dict[str, InteractionFrames]:
-    """Load splits of a saved dataset into memory (``{split: InteractionFrames}``).
+class DatasetError(ValueError):
+    """A dataset that cannot be read or does not match what was asked (the message names the path)."""
 
-    With ``expected``, the stored generating config must match it (every field but ``path`` and
-    ``progress``); a mismatch raises ``ValueError`` listing the differing fields.
+
+def check_dataset(path: str | Path, expected: InteractionDataConfig | None = None) -> dict[str, Any]:
+    """Read and check a saved dataset's ``meta.json`` (and, with ``expected``, its generating config)
+    without loading the tensors; returns the metadata.
+
+    Raises:
+        FileNotFoundError: no dataset at ``path``.
+        DatasetError: an unreadable ``meta.json`` / ``config.yaml``, another format version, or (with
+            ``expected``) another generating config (every field but ``path`` and ``progress``).
     """
     path = Path(path)
     meta_file = path / "meta.json"
@@ -577,27 +585,60 @@ def load_dataset(
             f"no interaction dataset at {path} (missing meta.json); build it with "
             f"`prism-build-interactions data.path={path}` (python -m prism_rl.data)"
         )
-    meta = json.loads(meta_file.read_text())
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
-            f"dataset {path} has format_version {meta.get('format_version')}, this code reads {FORMAT_VERSION}; rebuild it"
+    try:
+        meta = json.loads(meta_file.read_text())
+    except (OSError, ValueError) as err:
+        raise DatasetError(f"dataset {path}: {meta_file.name} is not readable JSON ({err})") from None
+    if not isinstance(meta, dict) or meta.get("format_version") != FORMAT_VERSION:
+        version = meta.get("format_version") if isinstance(meta, dict) else None
+        raise DatasetError(
+            f"dataset {path} has format_version {version}, this code reads {FORMAT_VERSION}; rebuild it"
         )
     if expected is not None:
-        stored = config_from_dict(_read_config(path)).generation_dict()
+        try:
+            stored = config_from_dict(_read_config(path)).generation_dict()
+        except Exception as err:  # missing or malformed config.yaml
+            raise DatasetError(f"dataset {path}: config.yaml is missing or invalid ({err})") from None
         wanted = expected.generation_dict()
         diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
         if diff:
             detail = "; ".join(f"{k}: stored {stored.get(k)!r}, requested {wanted[k]!r}" for k in diff)
-            raise ValueError(
+            raise DatasetError(
                 f"dataset {path} was generated with a different config ({detail}); rebuild it with "
                 "data.overwrite=true or point data.path elsewhere"
             )
+    return meta
+
+
+def load_dataset(
+    path: str | Path, splits=SPLITS, expected: InteractionDataConfig | None = None
+) -> dict[str, InteractionFrames]:
+    """Load splits of a saved dataset into memory (``{split: InteractionFrames}``).
+
+    :func:`check_dataset` first; each split's content checksum (``meta.json``, written by
+    :func:`save_dataset`; datasets written before it existed have none) is verified after loading.
+
+    Raises:
+        FileNotFoundError: no dataset at ``path``.
+        DatasetError: see :func:`check_dataset`; a split that cannot be read, or whose content does
+            not match its checksum (modified or corrupted files).
+        KeyError: an unknown split name.
+    """
+    path = Path(path)
+    meta = check_dataset(path, expected)
     out = {}
     for name in splits:
         if name not in SPLITS:
             raise KeyError(f"unknown split {name!r}; valid splits: {', '.join(SPLITS)}")
-        td = TensorDict.load_memmap(path / name)
-        out[name] = InteractionFrames(td.to_tensordict())  # copy into RAM, detach from the files
+        try:
+            td = TensorDict.load_memmap(path / name).to_tensordict()  # copy into RAM, detach from the files
+        except Exception as err:
+            raise DatasetError(f"dataset {path}: split {name!r} cannot be read ({type(err).__name__}: {err})") from None
+        stored = (meta.get("splits") or {}).get(name, {}).get("sha256")
+        if stored is not None and stored != content_sha256(td.to_dict()):
+            raise DatasetError(f"dataset {path}: split {name!r} does not match its content checksum in meta.json "
+                               "(modified or corrupted files); rebuild it with data.overwrite=true")
+        out[name] = InteractionFrames(td)
     return out
 
 
@@ -613,22 +654,30 @@ def regime_argv(argv: list[str]) -> list[str]:
     return out
 
 
-def main() -> None:
+def _build_config(values: Mapping[str, Any]) -> tuple[InteractionDataConfig, bool]:
+    """``prism-build-interactions``: the ``data`` section of a resolved ``conf/train_encoder.yaml``
+    -> ``(config, overwrite)``, validated; an existing dataset without ``data.overwrite=true`` is refused."""
+    data = dict(values.get("data") or {})
+    overwrite = data.pop("overwrite", False)
+    data.pop("build_if_missing", None)  # a trainer option
+    if not isinstance(overwrite, bool):
+        raise ConfigError(f"data.overwrite={overwrite!r} must be true or false")
+    cfg = config_from_dict(data)
+    if Path(cfg.path).exists() and not overwrite:
+        raise FileExistsError(f"dataset {cfg.path} exists; pass overwrite=True (data.overwrite=true) to rebuild it")
+    return cfg, overwrite
+
+
+def main(argv: list[str] | None = None) -> None:
     """``prism-build-interactions``: build the dataset from the ``data`` section of
-    ``conf/train_encoder.yaml`` (Hydra overrides as ``data.num_samples=20000``)."""
-    import hydra
-    from omegaconf import DictConfig, OmegaConf
+    ``conf/train_encoder.yaml`` (Hydra overrides as ``data.num_samples=20000``); the config is checked
+    before anything is written (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.launch import hydra_app
 
-    from prism_rl import CONF_DIR
+    argv = regime_argv(list(sys.argv[1:] if argv is None else argv))
 
-    sys.argv = [sys.argv[0]] + regime_argv(sys.argv[1:])
-
-    @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
-    def _run(cfg: DictConfig) -> None:
-        data = OmegaConf.to_container(cfg.data, resolve=True)
-        overwrite = bool(data.pop("overwrite", False))
-        data.pop("build_if_missing", None)  # a trainer option
-        data_cfg = config_from_dict(data)
+    def _job(built: tuple[InteractionDataConfig, bool], _run_dir) -> None:
+        data_cfg, overwrite = built
         path = build_dataset(data_cfg, overwrite=overwrite)
         meta = json.loads((path / "meta.json").read_text())
         took = f" in {meta['generation_seconds']} s" if "generation_seconds" in meta else ""
@@ -636,5 +685,5 @@ def main() -> None:
             f"{k} {v['targets']} targets / {v['frames']} frames / {v['episodes']} episodes"
             for k, v in meta["splits"].items()))
 
-    _run()
-
+    hydra_app("prism-build-interactions", "train_encoder", lambda values, _dir: _build_config(values), _job, argv,
+              job_name="interactions")

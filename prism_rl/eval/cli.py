@@ -35,7 +35,7 @@ def eval_main(argv: list[str] | None = None) -> None:
     from prism_rl.launch import hydra_app
 
     hydra_app("prism-eval", "evaluate", _validate_eval, lambda cfg, job_dir: evaluate(cfg, job_dir, progress=True),
-              argv)
+              argv, job_name="cli")
 
 
 if __name__ == "__main__":  # pragma: no cover

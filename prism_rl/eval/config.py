@@ -294,7 +294,7 @@ class EvaluateConfig:
     def validate(self) -> "EvaluateConfig":
         """Every field, the env (as :class:`~prism_rl.sim.SimConfig`) and the files it names; one
         :class:`~prism_rl.validation.ConfigError` lists every problem."""
-        from prism_rl.sim import config_from_mapping
+        from prism_rl.sim import env_config
 
         c = Checker(self).types(skip=("goal_policy", "ablation_options", "render_options"))
         c.one_of("variant", POLICY_SOURCES)
@@ -309,7 +309,7 @@ class EvaluateConfig:
         c.require(self.num_threads is None or self.num_threads >= 1, "num_threads", "must be null or an integer >= 1")
         if c.require("setting" in self.env, "env", "must be a mapping with a 'setting' entry"):
             try:
-                config_from_mapping(self.env, "env.")
+                env_config(self.env, "env.")
             except UnknownFieldError:
                 raise
             except ConfigError as err:

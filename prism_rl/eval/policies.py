@@ -20,6 +20,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from prism_rl import keys
 from prism_rl.eval.config import CHECKPOINT_VARIANTS, GoalPolicyConfig
+from prism_rl.validation import ConfigError
 
 __all__ = ["PolicyBundle", "RandomPolicy", "GoalSeekingPolicy", "reference_policy", "load_checkpoint_policy",
            "merge_env_config"]
@@ -163,6 +164,7 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
         ValueError: the checkpoint's variant is not a checkpoint variant, or the encoder differs.
         prism_rl.train.checkpoint.CheckpointError: the file is not a loadable policy checkpoint.
     """
+    from prism_rl.sim import config_from_mapping
     from prism_rl.train.checkpoint import encoder_signature, load_policy, load_policy_checkpoint
     from prism_rl.train.config import TrainConfig
     from prism_rl.train.rollout import build_env, load_frozen_encoder
@@ -177,7 +179,15 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
     config.update(env=env_cfg, device=device, resume=False, logger="none", progress=False)
     if encoder_checkpoint is not None:
         config["encoder"] = {**dict(config.get("encoder") or {}), "checkpoint": str(encoder_checkpoint)}
-    cfg = TrainConfig.from_dict(config)
+    rays = config_from_mapping(env_cfg, "env.").lidar_rays
+    trained_rays = signature.get("config", {}).get("lidar_rays")
+    if trained_rays is not None and trained_rays != rays:
+        raise ConfigError(f"env.lidar_rays={rays} but the policy in checkpoint {path} reads {trained_rays} LiDAR rays "
+                          f"(it was trained with env.lidar_rays={trained_rays}); evaluate it with that value")
+    try:
+        cfg = TrainConfig.from_dict(config)
+    except ConfigError as err:  # the evaluation env (merged into the training config) does not fit
+        raise ConfigError([f"checkpoint {path} with env {env_cfg}: {p}" for p in err.problems]) from None
 
     probe = _crowd_env_factory(env_cfg, "cpu", eval_seed)(1, None)
     action_spec = probe.action_spec_unbatched

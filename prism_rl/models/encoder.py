@@ -35,6 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from prism_rl.validation import Checker
+
 __all__ = ["PrismEncoder", "PrismEncoderConfig"]
 
 
@@ -83,6 +85,7 @@ class PrismEncoderConfig:
     norm_first: bool = False
 
     def __post_init__(self) -> None:
+        Checker(self, "PrismEncoderConfig.").types()  # integers, finite numbers, booleans
         for name in ("d_model", "heads", "layers", "D", "T", "in_features", "ffn_dim",
                      "head_hidden", "decoder_hidden", "regressor_hidden"):
             value = getattr(self, name)

@@ -75,6 +75,7 @@ from torchrl.modules import (
 )
 from torch.distributions import Categorical as CategoricalDist
 
+from prism_rl.validation import Checker, from_mapping
 from prism_rl.keys import (
     ACTION,
     AGENTS_STIFFNESS,
@@ -102,6 +103,7 @@ __all__ = [
     "HeightActorCritic",
     "make_height_actor_critic",
     "variant_in_keys",
+    "min_lidar_rays",
 ]
 
 #: Policy input variants (config ``policy.variant``).
@@ -189,57 +191,45 @@ class HeightConfig:
     critic_out_gain: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("lidar_channels", "lidar_kernels", "lidar_strides", "actor_cells", "critic_cells",
-                     "continuous_low", "continuous_high"):
-            setattr(self, name, tuple(getattr(self, name)))
         self.validate()
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "HeightConfig":
         """Build from a (Hydra) mapping, refusing unknown field names."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"policy: unknown field(s) {unknown}; known fields: {sorted(known)}")
-        return cls(**dict(values))
+        return from_mapping(cls, values, "policy")
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
-    def validate(self) -> None:
-        """Raise ``ValueError`` naming the field and its allowed values on a bad setting."""
-        if self.variant not in VARIANTS:
-            raise ValueError(f"policy.variant={self.variant!r} unknown; allowed: {', '.join(VARIANTS)}")
-        if self.action_head not in ACTION_HEADS:
-            raise ValueError(
-                f"policy.action_head={self.action_head!r} unknown; allowed: {', '.join(ACTION_HEADS)}")
-        if self.robot_features not in ROBOT_FEATURES:
-            raise ValueError(
-                f"policy.robot_features={self.robot_features!r} unknown; allowed: {', '.join(ROBOT_FEATURES)}")
-        positive = ("num_actions", "human_geometry_dim", "style_dim", "style_proj_dim", "robot_embed_dim",
-                    "robot_out_dim", "human_embed_dim", "human_heads", "human_out_dim", "attn_dim",
-                    "crowd_out_dim", "lidar_rays", "lidar_out_dim", "gru_hidden", "gru_layers")
-        for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int) or value <= 0:
-                raise ValueError(f"policy.{name}={value!r} must be a positive integer")
-        if not self.lidar_scale > 0:
-            raise ValueError(f"policy.lidar_scale={self.lidar_scale!r} must be > 0 (metres)")
-        if self.human_embed_dim % self.human_heads:
-            raise ValueError(
-                f"policy.human_embed_dim={self.human_embed_dim} must be divisible by "
-                f"policy.human_heads={self.human_heads}")
+    def validate(self, prefix: str = "policy.") -> None:
+        """Types and finiteness (from the annotations), choices, sizes and the Conv1d stack's length;
+        raises :class:`~prism_rl.validation.ConfigError` naming each bad field and what is allowed."""
+        c = Checker(self, prefix).types()
+        c.one_of("variant", VARIANTS)
+        c.one_of("action_head", ACTION_HEADS)
+        c.one_of("robot_features", ROBOT_FEATURES)
+        c.positive("num_actions", "human_geometry_dim", "style_dim", "style_proj_dim", "robot_embed_dim",
+                   "robot_out_dim", "human_embed_dim", "human_heads", "human_out_dim", "attn_dim",
+                   "crowd_out_dim", "lidar_rays", "lidar_out_dim", "gru_hidden", "gru_layers", "lidar_scale")
+        c.nonnegative("init_gain", "actor_out_gain", "critic_out_gain")
+        for name in ("lidar_channels", "lidar_kernels", "lidar_strides", "actor_cells", "critic_cells"):
+            c.require(len(getattr(self, name)) > 0 and min(getattr(self, name)) > 0, name,
+                      "must be a non-empty list of integers > 0")
+        c.done()
+        c.require(self.human_embed_dim % self.human_heads == 0, "human_embed_dim",
+                  f"must be divisible by {prefix}human_heads={self.human_heads}")
         n = len(self.lidar_channels)
-        if n == 0 or len(self.lidar_kernels) != n or len(self.lidar_strides) != n:
-            raise ValueError("policy.lidar_channels, lidar_kernels and lidar_strides must be non-empty "
-                             f"and equally long; got {self.lidar_channels}, {self.lidar_kernels}, "
-                             f"{self.lidar_strides}")
-        if _conv_out_len(self.lidar_rays, self.lidar_kernels, self.lidar_strides) <= 0:
-            raise ValueError(f"policy.lidar_rays={self.lidar_rays} too short for the Conv1d stack")
-        if len(self.continuous_low) != len(self.continuous_high) or any(
-                lo >= hi for lo, hi in zip(self.continuous_low, self.continuous_high)):
-            raise ValueError("policy.continuous_low must be element-wise below policy.continuous_high; got "
-                             f"{self.continuous_low} and {self.continuous_high}")
+        if c.require(len(self.lidar_kernels) == n and len(self.lidar_strides) == n, "lidar_kernels",
+                     f"and {prefix}lidar_strides={list(self.lidar_strides)} must be as long as "
+                     f"{prefix}lidar_channels={list(self.lidar_channels)}"):
+            need = min_lidar_rays(self.lidar_kernels, self.lidar_strides)
+            c.require(self.lidar_rays >= need, "lidar_rays",
+                      f"too short for the Conv1d stack (kernels {list(self.lidar_kernels)}, strides "
+                      f"{list(self.lidar_strides)}): needs >= {need} rays")
+        c.require(len(self.continuous_low) == len(self.continuous_high)
+                  and all(lo < hi for lo, hi in zip(self.continuous_low, self.continuous_high)),
+                  "continuous_low", f"must be element-wise below {prefix}continuous_high={list(self.continuous_high)}")
+        c.done()
 
     @property
     def human_feature_dim(self) -> int:
@@ -267,6 +257,14 @@ def variant_in_keys(variant: str) -> list:
 def _conv_out_len(length: int, kernels: Sequence[int], strides: Sequence[int]) -> int:
     for k, s in zip(kernels, strides):
         length = (length - k) // s + 1
+    return length
+
+
+def min_lidar_rays(kernels: Sequence[int], strides: Sequence[int]) -> int:
+    """The fewest LiDAR rays the Conv1d stack turns into at least one output position."""
+    length = 1
+    for k, s in reversed(list(zip(kernels, strides))):
+        length = (length - 1) * s + k
     return length
 
 

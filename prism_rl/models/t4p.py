@@ -92,6 +92,7 @@ import torch
 from torch import nn
 
 from prism_rl.models.encoder import _MaskedAttention
+from prism_rl.validation import Checker
 
 __all__ = ["T4PConfig", "T4PEncoder", "random_visibility"]
 
@@ -138,6 +139,7 @@ class T4PConfig:
     future_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        Checker(self, "T4PConfig.").types()  # integers, finite numbers, booleans
         for name in ("d_model", "heads", "layers", "decoder_layers", "ffn_dim", "embed_hidden",
                      "forecast_hidden", "T", "future_frames"):
             value = getattr(self, name)

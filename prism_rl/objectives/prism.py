@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from prism_rl.objectives.rnc import rnc_loss
+from prism_rl.validation import Checker
 
 __all__ = ["PrismLossConfig", "PrismLoss", "TERMS"]
 
@@ -59,6 +60,7 @@ class PrismLossConfig:
     probe_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        Checker(self, "PrismLossConfig.").types()  # booleans, finite numbers
         if not (self.use_recon or self.use_rnc or self.use_reg):
             raise ValueError(
                 "PrismLossConfig: at least one of use_recon, use_rnc, use_reg must be True"

@@ -15,10 +15,11 @@ Examples:
 
 from prism_rl.sim.config import ACTION_SPACES, REGIMES, SETTINGS, SimConfig, config_from_mapping, make_config
 from prism_rl.sim.crowd import Crowd, orca_parameters
-from prism_rl.sim.scenario import PlacementError, Scenario, place_boxes, sample_scenario, wall_boxes
+from prism_rl.sim.scenario import (PlacementError, Scenario, check_placeable, env_config, place_boxes, sample_scenario,
+                                   wall_boxes)
 from prism_rl.sim.world import OUTCOMES, World
 
 __all__ = [
-    "ACTION_SPACES", "REGIMES", "SETTINGS", "SimConfig", "make_config", "config_from_mapping", "Crowd", "orca_parameters", "PlacementError",
+    "ACTION_SPACES", "REGIMES", "SETTINGS", "SimConfig", "make_config", "config_from_mapping", "Crowd", "orca_parameters", "PlacementError", "check_placeable", "env_config",
     "Scenario", "place_boxes", "sample_scenario", "wall_boxes", "OUTCOMES", "World",
 ]

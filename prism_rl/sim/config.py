@@ -242,7 +242,8 @@ def make_config(setting: str = "train", **overrides) -> SimConfig:
 
 def config_from_mapping(env: Any, prefix: str = "env.") -> SimConfig:
     """The validated ``SimConfig`` of a ``conf/env/*.yaml`` mapping (``setting`` plus overrides; a
-    ``name`` key is ignored). Errors name the fields under ``prefix`` (``env.dt=inf must be finite``)."""
+    ``name`` key is ignored). Errors name the fields under ``prefix`` (``env.dt=inf must be finite``).
+    :func:`prism_rl.sim.scenario.env_config` also checks that its scenes can be placed."""
     if not isinstance(env, Mapping):
         raise ConfigError(f"{prefix.rstrip('.')}={env!r} must be a mapping of SimConfig fields")
     values = {k: v for k, v in env.items() if k != "name"}

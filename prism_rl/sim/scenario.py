@@ -15,12 +15,14 @@ placed, :class:`PlacementError` is raised: the density is infeasible. With the d
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from prism_rl.sim.config import SimConfig
+from prism_rl.sim.config import SimConfig, config_from_mapping
 from prism_rl.sim.geometry import boxes_apart, clear_of_boxes
+from prism_rl.validation import ConfigError
 
 
 _CHUNK = 16  # candidates drawn and checked at once
@@ -231,3 +233,22 @@ def sample_scenario(rng: np.random.Generator, cfg: SimConfig) -> Scenario:
         f"could not place the robot and {cfg.num_humans} humans among {cfg.num_boxes} boxes in "
         f"{cfg.scenario_attempts} attempts (scenario_attempts); lower num_boxes or num_humans"
     )
+
+
+def check_placeable(cfg: SimConfig, prefix: str = "") -> None:
+    """Draw one scenario at the largest counts (``num_boxes`` and ``num_humans`` maxima, a fixed seed):
+    a scene that cannot be placed then is refused now, as a config error, not at the first reset."""
+    worst = dataclasses.replace(cfg, num_boxes=(cfg.num_boxes[1],) * 2, num_humans=(cfg.num_humans[1],) * 2)
+    try:
+        sample_scenario(np.random.default_rng(0), worst)
+    except PlacementError as err:
+        raise ConfigError(f"{prefix}num_boxes={cfg.num_boxes} with {prefix}num_humans={cfg.num_humans} cannot be "
+                          f"placed: {err}") from None
+
+
+def env_config(env, prefix: str = "env.") -> SimConfig:
+    """:func:`~prism_rl.sim.config.config_from_mapping` plus :func:`check_placeable` (a few milliseconds):
+    what the commands check an ``env`` mapping with before any work."""
+    cfg = config_from_mapping(env, prefix)
+    check_placeable(cfg, prefix)
+    return cfg

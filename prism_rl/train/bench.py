@@ -112,7 +112,7 @@ def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
     for variant in args.variants:
         over = [f"policy={variant}", f"seed={args.seed}", f"collector={args.collector}", "progress=true",
                 f"eval.every={args.eval_every}", f"eval.episodes={args.eval_episodes}",
-                f"run_name={variant}_seed{args.seed}", f"resume={str(args.resume).lower()}", *args.set]
+                f"run_name={variant}_seed{args.seed}", f"resume={'auto' if args.resume else 'false'}", *args.set]
         if variant == "prism":
             over.append(f"encoder.checkpoint={args.encoder}")
         cfg = compose_config(over)

@@ -1,7 +1,11 @@
 """Every torch artefact prism-rl saves and loads, in one place.
 
-Written atomically (:func:`prism_rl.io.atomic_torch_save`: a reader never sees a torn file), read
-with ``torch.load(..., weights_only=True)`` (plain tensors and builtins only, never pickled code):
+Written atomically (:func:`prism_rl.io.atomic_torch_save`: a reader never sees a torn file) with a
+content checksum (``content_sha256``: :func:`prism_rl.io.content_sha256` of everything else in the
+file), read with ``torch.load(..., weights_only=True)`` (plain tensors and builtins only, never pickled
+code) and the checksum verified when the file has one (files written before it existed load without);
+policy and encoder weights must be finite. Every failure to load is a :class:`CheckpointError` naming
+the file and the cause:
 
 - policy checkpoints (``prism-train``: ``<run>/checkpoints/last.pt`` and ``final.pt``): format and
   version, the entries evaluation needs (:data:`POLICY_ENTRIES`), :func:`slim_payload` copies
@@ -20,19 +24,19 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import pickle
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from prism_rl.io import atomic_torch_save
+from prism_rl.io import atomic_torch_save, content_sha256
 from prism_rl.models.height import HeightActorCritic, HeightConfig
 from prism_rl.models.t4p import T4PConfig, T4PEncoder
 
 __all__ = [
     "CheckpointError",
+    "CHECKSUM_KEY",
     "POLICY_FORMAT",
     "POLICY_VERSION",
     "POLICY_ENTRIES",
@@ -42,6 +46,7 @@ __all__ = [
     "load_policy_checkpoint",
     "slim_payload",
     "check_signature",
+    "check_finite",
     "encoder_signature",
     "load_policy",
     "plain_config",
@@ -55,33 +60,72 @@ POLICY_VERSION = 1
 #: the entries :func:`load_policy_checkpoint` requires: what evaluation reads (the rest resumes training)
 POLICY_ENTRIES = ("signature", "model", "config", "counters")
 ENCODER_FORMAT = 1
+#: the entry that holds :func:`prism_rl.io.content_sha256` of the rest of a saved payload
+CHECKSUM_KEY = "content_sha256"
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint that cannot be read safely or does not fit this run."""
+    """A checkpoint that cannot be read safely or does not fit this run (the message names the file)."""
 
 
 # ================================================================================= any artefact
 def save_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> Path:
-    """Write ``payload`` atomically (:func:`prism_rl.io.atomic_torch_save`); returns the path."""
-    return atomic_torch_save(path, dict(payload))
+    """Write ``payload`` atomically (:func:`prism_rl.io.atomic_torch_save`) with its content checksum
+    (:data:`CHECKSUM_KEY`); returns the path."""
+    payload = {k: v for k, v in dict(payload).items() if k != CHECKSUM_KEY}
+    payload[CHECKSUM_KEY] = content_sha256(payload)
+    return atomic_torch_save(path, payload)
+
+
+def _cause(err: BaseException) -> str:
+    """One line of why ``torch.load`` failed (torch's weights-only message is a page long)."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    useful = [line for line in lines if "Unsupported" in line or "WeightsUnpickler" in line]
+    text = (useful or lines or [""])[0].split(" In PyTorch 2.6")[0]
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
 def load_tensors(path: str | os.PathLike, map_location: str | torch.device | None = None) -> Any:
-    """``torch.load(path, weights_only=True)``: tensors and builtins, never pickled code."""
-    return torch.load(path, map_location=map_location, weights_only=True)
+    """``torch.load(path, weights_only=True)`` (tensors and builtins, never pickled code), its content
+    checksum verified when it has one (the checksum entry is removed from the returned payload).
+
+    Raises:
+        CheckpointError: naming ``path`` and the cause (no such file, not a plain-tensor torch file,
+            a truncated or corrupted file, a checksum mismatch).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"refusing to load {path}: no such file")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # unpickling, zip, KeyError from a corrupted data.pkl, EOF, ...
+        raise CheckpointError(
+            f"refusing to load {path}: not a plain-tensor checkpoint, or a corrupted one (torch.load "
+            f"weights_only=True failed: {_cause(err)})") from err
+    if isinstance(payload, dict) and CHECKSUM_KEY in payload:
+        stored = payload.pop(CHECKSUM_KEY)
+        actual = content_sha256(payload)
+        if stored != actual:
+            raise CheckpointError(
+                f"refusing to load {path}: content checksum mismatch (stored sha256 {str(stored)[:12]}..., "
+                f"the contents hash to {actual[:12]}...): the file was modified or corrupted after it was written")
+    return payload
+
+
+def check_finite(tensors: Mapping[str, Any], path: Path, what: str) -> None:
+    """Refuse NaN or infinite values in the floating tensors of ``tensors`` (a state dict)."""
+    bad = [name for name, t in tensors.items()
+           if isinstance(t, torch.Tensor) and t.is_floating_point() and not bool(torch.isfinite(t).all())]
+    if bad:
+        raise CheckpointError(f"refusing to load {path}: {what} hold non-finite values (NaN or inf) in "
+                              f"{len(bad)} tensor(s), e.g. {bad[:3]}")
 
 
 # ============================================================================ policy checkpoints
 def load_policy_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a policy checkpoint with ``torch.load(weights_only=True)``; refuse anything else."""
+    """Read a policy checkpoint (:func:`load_tensors`); refuse anything else, and non-finite weights."""
     path = Path(path)
-    try:
-        payload = load_tensors(path, map_location)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, AttributeError, ValueError, TypeError) as err:
-        raise CheckpointError(
-            f"refusing to load {path}: not a plain-tensor checkpoint (torch.load weights_only=True failed: "
-            f"{str(err).splitlines()[0] if str(err) else type(err).__name__})") from err
+    payload = load_tensors(path, map_location)
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
         raise CheckpointError(f"refusing to load {path}: not a prism-rl policy checkpoint "
                               f"(expected format {POLICY_FORMAT!r})")
@@ -91,6 +135,9 @@ def load_policy_checkpoint(path: str | os.PathLike, map_location: str | torch.de
     for name in POLICY_ENTRIES:
         if name not in payload:
             raise CheckpointError(f"refusing to load {path}: entry {name!r} missing")
+    if not isinstance(payload["model"], Mapping) or not isinstance(payload["signature"], Mapping):
+        raise CheckpointError(f"refusing to load {path}: entries 'model' and 'signature' must be mappings")
+    check_finite(payload["model"], path, "the policy weights")
     return payload
 
 
@@ -131,8 +178,12 @@ def load_policy(path: str | os.PathLike, map_location: str | torch.device = "cpu
                 action_spec=None) -> tuple[HeightActorCritic, dict[str, Any]]:
     """Rebuild the trained network from a checkpoint (for evaluation): ``(net, payload)``."""
     payload = load_policy_checkpoint(path, map_location)
-    net = HeightActorCritic(HeightConfig.from_dict(payload["signature"]["config"]), action_spec)
-    net.load_state_dict(payload["model"])
+    try:
+        net = HeightActorCritic(HeightConfig.from_dict(payload["signature"]["config"]), action_spec)
+        net.load_state_dict(payload["model"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"refusing to load {path}: the weights do not fit the network it describes "
+                              f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})") from err
     return net.to(map_location), payload
 
 
@@ -175,7 +226,11 @@ def load_encoder_checkpoint(path: str | Path, map_location: str | torch.device =
     :func:`prism_rl.train.encoder.train` (the keys of :func:`encoder_payload`)."""
     ckpt = load_tensors(path, map_location)
     if not isinstance(ckpt, dict) or ckpt.get("format") != ENCODER_FORMAT:
-        raise ValueError(f"{path} is not a prism-rl encoder checkpoint (format {ENCODER_FORMAT})")
+        raise CheckpointError(f"refusing to load {path}: not a prism-rl encoder checkpoint (format {ENCODER_FORMAT})")
+    missing = [k for k in ("encoder_config", "state_dict") if not isinstance(ckpt.get(k), Mapping)]
+    if missing:
+        raise CheckpointError(f"refusing to load {path}: entry(ies) {missing} missing or malformed")
+    check_finite(ckpt["state_dict"], Path(path), "the encoder weights")
     return ckpt
 
 
@@ -191,11 +246,15 @@ def load_encoder(path: str | Path, map_location: str | torch.device = "cpu"):
     for k, v in values.items():
         if isinstance(v, list):
             values[k] = tuple(v)
-    if ckpt.get("model", "prism") == "t4p":
-        encoder = T4PEncoder(T4PConfig(**values))
-    else:
-        encoder = StandardizedEncoder(PrismEncoder(PrismEncoderConfig(**values)))
-    encoder.load_state_dict(ckpt["state_dict"])
+    try:
+        if ckpt.get("model", "prism") == "t4p":
+            encoder = T4PEncoder(T4PConfig(**values))
+        else:
+            encoder = StandardizedEncoder(PrismEncoder(PrismEncoderConfig(**values)))
+        encoder.load_state_dict(ckpt["state_dict"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        raise CheckpointError(f"refusing to load {path}: the weights do not fit the encoder it describes "
+                              f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})") from err
     encoder.eval()
     encoder.requires_grad_(False)
     return encoder

@@ -8,37 +8,30 @@ entry point (benchmarks, tests).
 
 from __future__ import annotations
 
+import inspect
+import re
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from prism_rl import CONF_DIR
-from prism_rl.models.height import HeightConfig
+from prism_rl.models.height import HeightConfig, min_lidar_rays
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
 
 __all__ = ["PPOConfig", "EvalConfig", "EncoderRef", "TrainConfig", "compose_config", "LR_SCHEDULES",
-           "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "COLLECTORS"]
+           "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "COLLECTORS", "RESUME_MODES"]
 
 LR_SCHEDULES = ("linear", "constant")
 LOSS_CRITIC_TYPES = ("l2", "l1", "smooth_l1")
 LOGGERS = ("tensorboard", "none")
 VALUE_ESTIMATES = ("collected", "recompute")
 COLLECTORS = ("sync", "async")
-
-
-def _check(cond: bool, message: str) -> None:
-    if not cond:
-        raise ValueError(message)
-
-
-def _from_mapping(cls, values: Mapping[str, Any] | None, prefix: str):
-    values = dict(values or {})
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(values) - known)
-    _check(not unknown, f"{prefix}: unknown field(s) {unknown}; known fields: {sorted(known)}")
-    return cls(**values)
+#: ``resume``: false (a fresh run; an existing checkpoint is an error), true (continue; a missing
+#: checkpoint is an error), ``auto`` (continue when there is a checkpoint, else start fresh)
+RESUME_MODES = (False, True, "auto")
 
 
 @dataclass
@@ -85,29 +78,24 @@ class PPOConfig:
     value_estimate: str = "collected"
 
     def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self, prefix: str = "ppo.") -> None:
+        c = Checker(self, prefix).types()
         for name in ("num_envs", "rollout_steps", "epochs", "minibatches"):
-            v = getattr(self, name)
-            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1,
-                   f"ppo.{name}={v!r} must be an integer >= 1")
-        _check(self.num_envs % self.minibatches == 0,
-               f"ppo.minibatches={self.minibatches} must divide ppo.num_envs={self.num_envs} "
-               "(minibatches are whole env sequences)")
-        _check(self.lr > 0, f"ppo.lr={self.lr!r} must be > 0")
-        _check(self.adam_eps > 0, f"ppo.adam_eps={self.adam_eps!r} must be > 0")
-        _check(self.lr_schedule in LR_SCHEDULES,
-               f"ppo.lr_schedule={self.lr_schedule!r} unknown; allowed: {', '.join(LR_SCHEDULES)}")
-        _check(0.0 <= self.lr_final_fraction <= 1.0,
-               f"ppo.lr_final_fraction={self.lr_final_fraction!r} must be in [0, 1]")
-        _check(self.clip_epsilon > 0, f"ppo.clip_epsilon={self.clip_epsilon!r} must be > 0")
-        _check(self.critic_coeff > 0, f"ppo.critic_coeff={self.critic_coeff!r} must be > 0")
-        _check(self.loss_critic_type in LOSS_CRITIC_TYPES,
-               f"ppo.loss_critic_type={self.loss_critic_type!r} unknown; allowed: {', '.join(LOSS_CRITIC_TYPES)}")
-        _check(self.entropy_coeff >= 0, f"ppo.entropy_coeff={self.entropy_coeff!r} must be >= 0")
-        _check(self.max_grad_norm > 0, f"ppo.max_grad_norm={self.max_grad_norm!r} must be > 0")
-        _check(0.0 < self.gamma <= 1.0, f"ppo.gamma={self.gamma!r} must be in (0, 1]")
-        _check(0.0 <= self.lmbda <= 1.0, f"ppo.lmbda={self.lmbda!r} must be in [0, 1]")
-        _check(self.value_estimate in VALUE_ESTIMATES,
-               f"ppo.value_estimate={self.value_estimate!r} unknown; allowed: {', '.join(VALUE_ESTIMATES)}")
+            c.at_least(name, 1)
+        c.positive("lr", "adam_eps", "clip_epsilon", "critic_coeff", "max_grad_norm")
+        c.nonnegative("entropy_coeff")
+        c.in_range("lr_final_fraction", 0.0, 1.0)
+        c.in_range("gamma", 0.0, 1.0, lo_open=True)
+        c.in_range("lmbda", 0.0, 1.0)
+        c.one_of("lr_schedule", LR_SCHEDULES)
+        c.one_of("loss_critic_type", LOSS_CRITIC_TYPES)
+        c.one_of("value_estimate", VALUE_ESTIMATES)
+        c.done()
+        c.require(self.num_envs % self.minibatches == 0, "minibatches",
+                  f"must divide {prefix}num_envs={self.num_envs} (minibatches are whole env sequences)")
+        c.done()
 
     @property
     def frames_per_batch(self) -> int:
@@ -133,11 +121,14 @@ class EvalConfig:
     max_steps: int = 600
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.every, int) and self.every >= 0, f"eval.every={self.every!r} must be an int >= 0")
-        _check(isinstance(self.episodes, int) and self.episodes >= 1,
-               f"eval.episodes={self.episodes!r} must be an int >= 1")
-        _check(isinstance(self.max_steps, int) and self.max_steps >= 1,
-               f"eval.max_steps={self.max_steps!r} must be an int >= 1")
+        self.validate()
+
+    def validate(self, prefix: str = "eval.") -> None:
+        c = Checker(self, prefix).types()
+        c.nonnegative("every", "seed")
+        c.at_least("episodes", 1)
+        c.at_least("max_steps", 1)
+        c.done()
 
 
 @dataclass
@@ -154,6 +145,19 @@ class EncoderRef:
     untrained: bool = False
     config: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self, prefix: str = "encoder.") -> None:
+        from prism_rl.models import PrismEncoderConfig
+
+        c = Checker(self, prefix).types()
+        try:
+            from_mapping(PrismEncoderConfig, self.config, f"{prefix}config")
+        except (ValueError, TypeError) as err:
+            c.fail("config", f"is not a valid PrismEncoderConfig: {err}")
+        c.done()
+
 
 @dataclass
 class TrainConfig:
@@ -164,7 +168,9 @@ class TrainConfig:
         device: ``cpu`` or ``cuda[:i]`` for the network and the env's output tensors.
         total_frames: env steps (summed over envs) to train for.
         run_name: run directory name (Hydra: ``outputs/policy/<run_name>``).
-        resume: continue from ``<run_dir>/checkpoints/last.pt``.
+        resume: ``false``: a fresh run (an existing ``<run_dir>/checkpoints/last.pt`` is refused);
+            ``true``: continue from it (a missing one is refused); ``auto``: continue when it
+            exists, else start fresh.
         checkpoint_every: updates between checkpoints (always one at the end).
         log_every: updates between logged scalars.
         episode_window: recent finished episodes over which rates are computed.
@@ -177,7 +183,12 @@ class TrainConfig:
             worker process collects the next batch while this one optimises: about twice the
             frames/s when two cores are free; the batch is collected by a policy one update behind,
             which PPO's stored behaviour log-probs account for; not bitwise deterministic).
-        env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides.
+        env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides (validated
+            as a ``SimConfig``).
+        policy: the network (:class:`~prism_rl.models.height.HeightConfig`). Its input sizes come from
+            the env and the encoder, not from a second setting: ``policy.lidar_rays`` is set from
+            ``env.lidar_rays`` here (a different value given explicitly is refused) and
+            ``policy.style_dim`` from the encoder by the trainer.
         prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`. The training and
             evaluation envs default to ``history_output="when_encoding"`` (the policy reads ``z`` and
             ``alpha`` only; they are the same either way).
@@ -187,7 +198,7 @@ class TrainConfig:
     device: str = "cpu"
     total_frames: int = 2_000_000
     run_name: str = "run"
-    resume: bool = False
+    resume: bool | str = False
     checkpoint_every: int = 20
     log_every: int = 1
     episode_window: int = 200
@@ -204,62 +215,105 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
-        """Validate a (Hydra) mapping; every error names the field and the allowed values."""
-        values = dict(values)
-        nested = {
-            "policy": lambda v: HeightConfig.from_dict(dict(v or {})),
-            "ppo": lambda v: _from_mapping(PPOConfig, v, "ppo"),
-            "eval": lambda v: _from_mapping(EvalConfig, v, "eval"),
-            "encoder": lambda v: _from_mapping(EncoderRef, v, "encoder"),
-        }
-        for name, build in nested.items():
-            if name in values:
-                values[name] = build(values[name])
-        if "total_frames" in values and isinstance(values["total_frames"], float):
-            _check(values["total_frames"].is_integer(), f"total_frames={values['total_frames']!r} must be an integer")
-            values["total_frames"] = int(values["total_frames"])
-        cfg = _from_mapping(cls, {k: v for k, v in values.items() if k != "hydra"}, "train")
+        """Validate a (Hydra) mapping as a whole; every error names the field and the allowed values."""
+        values = {k: v for k, v in dict(values).items() if k != "hydra"}
+        nested = {"policy": HeightConfig, "ppo": PPOConfig, "eval": EvalConfig, "encoder": EncoderRef}
+        problems = []
+        for name, klass in nested.items():
+            if name not in values:
+                continue
+            if not isinstance(values[name], Mapping):
+                problems.append(f"{name}={values[name]!r} must be a mapping of {klass.__name__} fields")
+                continue
+            try:
+                values[name] = from_mapping(klass, values[name], name)
+            except UnknownFieldError:
+                raise
+            except ConfigError as err:
+                problems.extend(err.problems)
+        if problems:
+            raise ConfigError(problems)
+        cfg = from_mapping(cls, values, "train")
         cfg.validate()
         return cfg
 
     def validate(self) -> None:
-        _check(isinstance(self.seed, int) and self.seed >= 0, f"seed={self.seed!r} must be an int >= 0")
-        _check(isinstance(self.total_frames, int) and self.total_frames >= 1,
-               f"total_frames={self.total_frames!r} must be an int >= 1")
-        _check(isinstance(self.checkpoint_every, int) and self.checkpoint_every >= 1,
-               f"checkpoint_every={self.checkpoint_every!r} must be an int >= 1")
-        _check(isinstance(self.log_every, int) and self.log_every >= 1,
-               f"log_every={self.log_every!r} must be an int >= 1")
-        _check(isinstance(self.episode_window, int) and self.episode_window >= 1,
-               f"episode_window={self.episode_window!r} must be an int >= 1")
-        _check(isinstance(self.torch_threads, int) and self.torch_threads >= 0,
-               f"torch_threads={self.torch_threads!r} must be an int >= 0 (0: torch's default)")
-        _check(self.collector in COLLECTORS,
-               f"collector={self.collector!r} unknown; allowed: {', '.join(COLLECTORS)}")
-        _check(self.logger in LOGGERS, f"logger={self.logger!r} unknown; allowed: {', '.join(LOGGERS)}")
-        _check(bool(self.run_name) and "/" not in str(self.run_name) and str(self.run_name) not in (".", ".."),
-               f"run_name={self.run_name!r} must be a non-empty name without '/'")
-        dev = str(self.device)
-        _check(dev == "cpu" or dev.startswith("cuda"), f"device={dev!r} unknown; allowed: cpu, cuda, cuda:<index>")
-        if dev.startswith("cuda"):
-            _check(torch.cuda.is_available(), f"device={dev!r} but torch.cuda.is_available() is False")
-        _check(isinstance(self.env, Mapping) and "setting" in self.env,
-               f"env must be a mapping with a 'setting' entry, got {self.env!r}")
-        _check(self.eval.seed != self.seed, f"eval.seed={self.eval.seed} must differ from seed={self.seed} "
-               "(evaluation runs on held-out scenario seeds)")
-        if self.policy.variant == "prism":
-            _check(self.encoder.checkpoint is not None or self.encoder.untrained,
-                   "policy=prism needs encoder.checkpoint=<path of a phase-1 encoder> "
-                   "(or encoder.untrained=true for a smoke test with a random encoder)")
-            if self.encoder.checkpoint is not None:
-                _check(Path(self.encoder.checkpoint).is_file(),
-                       f"encoder.checkpoint={self.encoder.checkpoint!r}: no such file")
-        if self.policy.action_head == "continuous":
-            _check(self.env.get("action_space", "discrete") == "continuous",
-                   "policy.action_head=continuous needs env.action_space=continuous")
+        """Every field, the nested configs, the env (as a :class:`~prism_rl.sim.SimConfig`), the PRISM
+        transform options and the rules between them; one :class:`~prism_rl.validation.ConfigError`
+        lists every problem."""
+        from prism_rl.sim import env_config
+
+        c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder"))
+        for name in ("policy", "ppo", "eval", "encoder"):
+            c.nested(name)
+        c.nonnegative("seed", "torch_threads")
+        for name in ("total_frames", "checkpoint_every", "log_every", "episode_window"):
+            c.at_least(name, 1)
+        c.require(isinstance(self.resume, bool) or self.resume == "auto", "resume", "unknown; allowed: false, true, auto")
+        c.one_of("collector", COLLECTORS)
+        c.one_of("logger", LOGGERS)
+        c.name("run_name")
+        if c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
+                     "unknown; allowed: cpu, cuda, cuda:<index>") and self.device != "cpu":
+            c.require(torch.cuda.is_available(), "device", "but torch.cuda.is_available() is False")
+        sim = None
+        if c.require("setting" in self.env, "env", "must be a mapping with a 'setting' entry"):
+            try:
+                sim = env_config(self.env, "env.")
+            except UnknownFieldError:
+                raise
+            except ConfigError as err:
+                c.add(err)
+        c.done()
+        # ---- rules between fields (every field is well typed and in range here)
+        if self.eval.seed == self.seed:
+            c.fail("eval.seed", f"must differ from seed={self.seed} (evaluation runs on held-out scenario seeds)",
+                   self.eval.seed)
+        if self.policy.variant == "prism" and self.encoder.checkpoint is None and not self.encoder.untrained:
+            c.fail("encoder.checkpoint", "but policy=prism needs encoder.checkpoint=<path of a phase-1 encoder> "
+                   "(or encoder.untrained=true for a smoke test with a random encoder)", None)
+        if self.policy.variant == "prism" and self.encoder.checkpoint is not None and not Path(
+                self.encoder.checkpoint).is_file():
+            c.fail("encoder.checkpoint", ": no such file", self.encoder.checkpoint)
+        if self.policy.action_head != sim.action_space:
+            c.fail("policy.action_head", f"needs env.action_space={self.policy.action_head!r} "
+                   f"(env.action_space={sim.action_space!r} needs policy.action_head={sim.action_space!r})",
+                   self.policy.action_head)
+        # the policy's LiDAR input is the env's LiDAR: one setting (env.lidar_rays), not two
+        default_rays = HeightConfig.__dataclass_fields__["lidar_rays"].default
+        if self.policy.lidar_rays not in (default_rays, sim.lidar_rays):
+            c.fail("policy.lidar_rays", f"differs from env.lidar_rays={sim.lidar_rays}: the policy's LiDAR size is "
+                   "taken from the env; set env.lidar_rays only", self.policy.lidar_rays)
+        need = min_lidar_rays(self.policy.lidar_kernels, self.policy.lidar_strides)
+        if sim.lidar_rays < need:
+            c.fail("env.lidar_rays", f"is too few rays for the policy's LiDAR Conv1d stack (policy.lidar_kernels="
+                   f"{list(self.policy.lidar_kernels)}, policy.lidar_strides={list(self.policy.lidar_strides)}): "
+                   f"needs >= {need}", sim.lidar_rays)
         else:
-            _check(self.env.get("action_space", "discrete") == "discrete",
-                   "env.action_space=continuous needs policy.action_head=continuous")
+            self.policy.lidar_rays = sim.lidar_rays
+        if self.policy.variant == "prism":
+            self._check_prism_options(c)
+        c.done()
+
+    def _check_prism_options(self, c: Checker) -> None:
+        """``prism``: known keyword arguments of ``prism_transforms`` with values its transforms accept
+        (built around a stand-in encoder: the options are checked, nothing is loaded)."""
+        from prism_rl.transforms import prism_transforms
+
+        known = [n for n in inspect.signature(prism_transforms).parameters if n != "encoder"]
+        unknown = sorted(set(self.prism) - set(known))
+        if unknown:
+            c.fail("prism", f"has unknown option(s) {unknown}; known: {', '.join(known)}")
+            return
+
+        class _Stand(torch.nn.Module):
+            T = int(self.prism.get("T") or self.encoder.config.get("T", 30))
+            out_dim = 1
+
+        try:
+            prism_transforms(_Stand(), **self.prism)
+        except (ValueError, TypeError) as err:
+            c.fail("prism", f"is refused by the PRISM transforms: {err}")
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)

@@ -31,13 +31,13 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDict
 
-from prism_rl import CONF_DIR
-from prism_rl.data.interactions import InteractionFrames
+from prism_rl.data.interactions import InteractionFrames, check_dataset, regime_argv
 from prism_rl.metrics import (
     evaluation_subset,
     linear_probe_mae,
@@ -241,27 +241,30 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
 
 
 # ----------------------------------------------------------------------------- entry point
-def main() -> None:
-    """``prism-train-encoder``: Hydra entry point (``conf/train_encoder.yaml``)."""
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import DictConfig, OmegaConf
+def _validate(values: dict[str, Any], run_dir: Path | None) -> EncoderTrainConfig:
+    """The whole ``prism-train-encoder`` config, and the dataset it reads (unless it builds one)."""
+    values = {**values, "out_dir": str(run_dir) if run_dir is not None else values.get("out_dir", "")}
+    cfg = config_from_dict(values)
+    path = Path(cfg.data.path)
+    if not cfg.overwrite_data and not (cfg.build_if_missing and not (path / "meta.json").exists()):
+        check_dataset(path, expected=cfg.data)
+    return cfg
 
-    from prism_rl.data.interactions import regime_argv
 
-    sys.argv = [sys.argv[0]] + regime_argv(sys.argv[1:])
+def _job(cfg: EncoderTrainConfig, _run_dir: Path) -> float:
+    summary = train(cfg)
+    test = summary["test"]
+    print(json.dumps({"row": summary["row"], "seed": summary["seed"], **test}, indent=2))
+    return float(test["loss/objective"])
 
-    @hydra.main(config_path=str(CONF_DIR), config_name="train_encoder", version_base="1.3")
-    def _run(conf: DictConfig) -> float:
-        values = OmegaConf.to_container(conf, resolve=True)
-        values["out_dir"] = HydraConfig.get().runtime.output_dir
-        cfg = config_from_dict(values)
-        summary = train(cfg)
-        test = summary["test"]
-        print(json.dumps({"row": summary["row"], "seed": summary["seed"], **test}, indent=2))
-        return float(test["loss/objective"])
 
-    _run()
+def main(argv: list[str] | None = None) -> None:
+    """``prism-train-encoder``: Hydra entry point (``conf/train_encoder.yaml``); every job's config and
+    dataset are checked before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.launch import hydra_app
+
+    argv = regime_argv(list(sys.argv[1:] if argv is None else argv))
+    hydra_app("prism-train-encoder", "train_encoder", _validate, _job, argv, job_name="encoder")
 
 
 if __name__ == "__main__":

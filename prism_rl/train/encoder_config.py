@@ -7,6 +7,8 @@ the resolved Hydra mapping (unknown keys raise ``TypeError`` naming the valid on
 from __future__ import annotations
 
 import dataclasses
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,6 +17,7 @@ from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import DEFAULT_PROBE_RIDGE
 from prism_rl.models.t4p import T4PConfig
 from prism_rl.objectives import PrismLossConfig
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
 
 __all__ = [
     "EncoderTrainConfig",
@@ -38,6 +41,8 @@ RECON_UNITS = ("raw", "standardized")
 MODELS = ("prism", "t4p")
 #: keys of the ``model:`` group every model has: its name and its Table 1 row name and label
 MODEL_KEYS = ("name", "row", "label")
+#: learning-rate schedules after the warm-up (:class:`ScheduleConfig`)
+SCHEDULES = ("cosine", "linear", "constant")
 
 
 @dataclass
@@ -46,6 +51,12 @@ class ObjectiveConfig(PrismLossConfig):
 
     name: str = "full"
     label: str = "Full Model (PRISM)"
+
+    def __post_init__(self) -> None:
+        try:
+            super().__post_init__()
+        except ValueError as err:  # the Hydra path of these fields is objective.<name>
+            raise ConfigError(str(err).replace("PrismLossConfig", "objective")) from None
 
     def loss_config(self) -> PrismLossConfig:
         names = {f.name for f in dataclasses.fields(PrismLossConfig)}
@@ -62,6 +73,14 @@ class OptimConfig:
     eps: float = 1e-8
     grad_clip: float | None = 1.0
 
+    def validate(self, prefix: str = "optim.") -> None:
+        c = Checker(self, prefix).types()
+        c.positive("lr", "eps")
+        c.nonnegative("weight_decay")
+        c.require(all(0.0 <= b < 1.0 for b in self.betas), "betas", "must be two numbers in [0, 1)")
+        c.require(self.grad_clip is None or self.grad_clip > 0, "grad_clip", "must be > 0 or null")
+        c.done()
+
 
 @dataclass
 class ScheduleConfig:
@@ -71,6 +90,13 @@ class ScheduleConfig:
     name: str = "cosine"
     warmup_steps: int = 100
     min_lr_ratio: float = 0.05
+
+    def validate(self, prefix: str = "schedule.") -> None:
+        c = Checker(self, prefix).types()
+        c.one_of("name", SCHEDULES)
+        c.nonnegative("warmup_steps")
+        c.in_range("min_lr_ratio", 0.0, 1.0)
+        c.done()
 
 
 @dataclass
@@ -91,6 +117,14 @@ class EvalConfig:
     probe_train_max: int = 50_000
     batch_frames: int = 256
 
+    def validate(self, prefix: str = "eval.") -> None:
+        c = Checker(self, prefix).types()
+        c.at_least("rank_subset", 3)
+        c.nonnegative("subset_seed", "probe_ridge")
+        c.at_least("probe_train_max", 1)
+        c.at_least("batch_frames", 1)
+        c.done()
+
 
 @dataclass
 class LogConfig:
@@ -100,6 +134,12 @@ class LogConfig:
     tensorboard: bool = True
     every_steps: int = 20
     projector_samples: int = 1000
+
+    def validate(self, prefix: str = "log.") -> None:
+        c = Checker(self, prefix).types()
+        c.at_least("every_steps", 1)
+        c.nonnegative("projector_samples")
+        c.done()
 
 
 @dataclass
@@ -151,46 +191,50 @@ class EncoderTrainConfig:
     model: dict[str, Any] = field(default_factory=lambda: {"name": "prism"})
 
     def validate(self) -> "EncoderTrainConfig":
-        name = self.model.get("name")
+        """Every field, the nested configs, the model, the dataset's config and the encoder's sizes, as a
+        whole; one :class:`~prism_rl.validation.ConfigError` lists every problem."""
+        from prism_rl.models import PrismEncoderConfig
+
+        name = self.model.get("name") if isinstance(self.model, Mapping) else None
+        if name == "prism" and set(self.model) - set(MODEL_KEYS):
+            raise UnknownFieldError(f"model=prism takes no option(s) {sorted(set(self.model) - set(MODEL_KEYS))}; "
+                                    "its sizes are encoder.* fields")
+        c = Checker(self).types(skip=("data", "objective", "optim", "schedule", "eval", "log"))
+        for sub in ("data", "optim", "schedule", "eval", "log"):
+            c.nested(sub)
+        c.nonnegative("seed")
+        c.at_least("epochs", 1)
+        c.at_least("batch_frames", 1)
+        c.require(self.num_threads is None or self.num_threads >= 1, "num_threads", "must be null or an integer >= 1")
+        c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
+                  "unknown; allowed: cpu, cuda, cuda:<index>")
+        c.one_of("recon_units", RECON_UNITS)
         if name not in MODELS:
-            raise ValueError(f"model.name={name!r}; allowed: {', '.join(MODELS)} (model=<name> picks conf/model/<name>.yaml)")
-        if name == "t4p":
-            t4p_config(self)  # raises on a bad T4P option, before any work
-        elif set(self.model) - set(MODEL_KEYS):
-            raise TypeError(f"model=prism takes no option(s) {sorted(set(self.model) - set(MODEL_KEYS))}; "
-                            "its sizes are encoder.* fields")
-        for name in ("epochs", "batch_frames"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name}={value!r} must be an integer >= 1")
-        if self.recon_units not in RECON_UNITS:
-            raise ValueError(f"recon_units={self.recon_units!r}; allowed: {', '.join(RECON_UNITS)}")
-        if self.schedule.name not in ("cosine", "linear", "constant"):
-            raise ValueError(f"schedule.name={self.schedule.name!r}; allowed: cosine, linear, constant")
-        if not 0.0 <= self.schedule.min_lr_ratio <= 1.0:
-            raise ValueError(f"schedule.min_lr_ratio={self.schedule.min_lr_ratio} must be in [0, 1]")
-        if self.schedule.warmup_steps < 0:
-            raise ValueError(f"schedule.warmup_steps={self.schedule.warmup_steps} must be >= 0")
-        if not self.optim.lr > 0:
-            raise ValueError(f"optim.lr={self.optim.lr} must be > 0")
-        if self.eval.rank_subset < 3:
-            raise ValueError(f"eval.rank_subset={self.eval.rank_subset} must be >= 3")
-        if "T" in self.encoder and self.encoder["T"] != self.data.history:
-            raise ValueError(f"encoder.T={self.encoder['T']} must equal data.history={self.data.history}")
-        self.data.validate()
+            c.fail("model.name", f"unknown; allowed: {', '.join(MODELS)} (model=<name> picks conf/model/<name>.yaml)",
+                   name)
+        if "T" in self.encoder and c.ok("data") and self.encoder["T"] != self.data.history:
+            c.fail("encoder.T", f"must equal data.history={self.data.history}", self.encoder["T"])
+        elif c.ok("data"):
+            checks = [(PrismEncoderConfig, lambda: from_mapping(PrismEncoderConfig, {**self.encoder, "T": self.data.history},
+                                                                "encoder"), "encoder.")]
+            if name == "t4p":
+                checks.append((T4PConfig, lambda: t4p_config(self), "model."))
+            for klass, build, where in checks:
+                try:
+                    build()
+                except UnknownFieldError:
+                    raise
+                except (ValueError, TypeError) as err:  # their messages name <Class>.<field>
+                    problems = err.problems if isinstance(err, ConfigError) else [str(err)]
+                    c.add(ConfigError([p.replace(f"{klass.__name__}.", where) for p in problems]))
+        c.done()
         return self
 
 
-def _build(cls, values: dict[str, Any] | None, where: str):
-    values = dict(values or {})
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise TypeError(f"unknown {where} option(s) {unknown}; valid options: {', '.join(sorted(names))}")
-    for f in dataclasses.fields(cls):
-        if f.name in values and isinstance(values[f.name], list):
-            values[f.name] = tuple(values[f.name])
-    return cls(**values)
+def _build(cls, values: Any, where: str):
+    if values is not None and not isinstance(values, Mapping):
+        raise ConfigError(f"{where}={values!r} must be a mapping of {cls.__name__} fields")
+    return from_mapping(cls, values, where, what=f"{where} option")
 
 
 def t4p_config(cfg: EncoderTrainConfig) -> T4PConfig:
@@ -201,28 +245,23 @@ def t4p_config(cfg: EncoderTrainConfig) -> T4PConfig:
     names = {f.name for f in dataclasses.fields(T4PConfig)} - {"T"}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise TypeError(f"unknown model=t4p option(s) {unknown}; valid options: {', '.join(sorted(names))}")
+        raise UnknownFieldError(f"unknown model=t4p option(s) {unknown}; valid options: {', '.join(sorted(names))}")
     return T4PConfig(**values, T=cfg.data.history)
 
 
 def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
-    """:class:`EncoderTrainConfig` from a plain dict (the resolved Hydra config); unknown keys raise
-    ``TypeError`` naming the valid ones."""
-    values = dict(values)
+    """:class:`EncoderTrainConfig` from a plain dict (the resolved Hydra config), validated; unknown
+    keys raise :class:`~prism_rl.validation.UnknownFieldError` (a ``TypeError``) naming the valid ones."""
+    values = {k: v for k, v in dict(values).items() if k != "hydra"}
     data = dict(values.pop("data", None) or {})
-    build_if_missing = bool(data.pop("build_if_missing", False))
-    overwrite = bool(data.pop("overwrite", False))
-    sub = {
-        "objective": (ObjectiveConfig, "objective"),
-        "optim": (OptimConfig, "optim"),
-        "schedule": (ScheduleConfig, "schedule"),
-        "eval": (EvalConfig, "eval"),
-        "log": (LogConfig, "log"),
-    }
-    built = {name: _build(cls, values.pop(name, None), where) for name, (cls, where) in sub.items()}
-    encoder = dict(values.pop("encoder", None) or {})
-    model = dict(values.pop("model", None) or {"name": "prism"})
-    top = _build(EncoderTrainConfig, {k: v for k, v in values.items()}, "train_encoder")
+    build_if_missing = data.pop("build_if_missing", False)
+    overwrite = data.pop("overwrite", False)
+    sub = {"objective": ObjectiveConfig, "optim": OptimConfig, "schedule": ScheduleConfig, "eval": EvalConfig,
+           "log": LogConfig}
+    built = {name: _build(cls, values.pop(name, None), name) for name, cls in sub.items()}
+    encoder = values.pop("encoder", None) or {}
+    model = values.pop("model", None) or {"name": "prism"}
+    top = _build(EncoderTrainConfig, values, "train_encoder")
     return dataclasses.replace(
         top, data=data_config_from_dict(data), build_if_missing=build_if_missing, overwrite_data=overwrite,
         encoder=encoder, model=model, **built,

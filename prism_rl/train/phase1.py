@@ -101,21 +101,21 @@ class Run:
 
 
 def start_run(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = None, who: str = "train") -> Run:
-    """Validate ``cfg`` (before any work), seed torch, set threads, make the run directory, load
-    (``data`` None) and check the splits, open TensorBoard."""
+    """Validate ``cfg`` (before any work), seed torch, set threads, load (``data`` None) and check the
+    splits, then make the run directory and open TensorBoard."""
     cfg.validate()
     t_start = time.perf_counter()
     if cfg.num_threads is not None:
         torch.set_num_threads(int(cfg.num_threads))
     torch.manual_seed(cfg.seed)
     out_dir = Path(cfg.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     data = data if data is not None else load_data(cfg)
     for name in SPLITS:
         if name not in data:
             raise KeyError(f"{who}: data lacks the {name!r} split")
         if data[name].num_targets < 3:
             raise ValueError(f"{who}: the {name} split has {data[name].num_targets} targets; at least 3 needed")
+    out_dir.mkdir(parents=True, exist_ok=True)  # only now: a bad or missing dataset leaves no run directory
     writer = None
     if cfg.log.tensorboard:
         from torch.utils.tensorboard import SummaryWriter

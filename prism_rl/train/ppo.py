@@ -18,7 +18,8 @@ Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
     prism-train policy=height ppo=default seed=0
     prism-train policy=prism encoder.checkpoint=outputs/encoder/full/encoder.pt
     prism-train policy=oracle ppo=height_paper total_frames=2e8
-    prism-train run_name=my_run resume=true          # continue a killed run
+    prism-train run_name=my_run resume=true          # continue a killed run (its checkpoint must exist)
+    prism-train -m seed=0,1,2 resume=auto            # continue what exists, start the rest
 
 Programmatic use: :func:`train` (a config mapping and a run directory), :class:`PolicyTrainer`.
 Configs: :mod:`prism_rl.train.config`; env and episodes: :mod:`prism_rl.train.rollout`; checkpoint
@@ -31,7 +32,9 @@ Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt``
 Resume restores model, optimiser, scheduler, counters, RNG states and the recent-episode window; the
 environments start fresh episodes from a seed derived from ``(seed, updates)`` (in-flight episodes
 of the killed run are lost, their frames are not counted twice), and TensorBoard events written
-after the checkpoint are purged so the curves continue in the same run.
+after the checkpoint are purged (the checkpoint's own step is kept) so the curves continue in the
+same run. :func:`check_run_dir` says what ``resume`` finds; nothing is written to the run directory
+before the checkpoint, the encoder, the envs and the network are all built.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from prism_rl import CONF_DIR, keys
+from prism_rl import keys
 from prism_rl.hparams import flatten_hparams
 from prism_rl.io import atomic_write_text
 from prism_rl.models.height import HeightActorCritic
@@ -74,7 +77,37 @@ from prism_rl.train.rollout import (
     worker_env,
 )
 
-__all__ = ["PolicyTrainer", "train", "main"]
+__all__ = ["PolicyTrainer", "train", "main", "check_run_dir"]
+
+#: what a run writes besides its checkpoints (a directory holding these but no checkpoint is a run
+#: that stopped before its first checkpoint)
+RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb")
+
+
+def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
+    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error.
+
+    Raises:
+        FileExistsError: ``resume=false`` and the run has a checkpoint; or no checkpoint but logs of
+            an earlier run (they would mix with this run's).
+        FileNotFoundError: ``resume=true`` and there is no checkpoint (``resume=auto`` starts fresh then).
+    """
+    run_dir = Path(run_dir)
+    last = run_dir / "checkpoints" / "last.pt"
+    if last.exists():
+        if cfg.resume is False:
+            raise FileExistsError(f"{last} exists: pass resume=true (or resume=auto) to continue that run, or "
+                                  "choose another run_name")
+        return last
+    if cfg.resume is True:
+        raise FileNotFoundError(f"resume=true but there is no checkpoint to continue at {last}; "
+                                "resume=auto starts a fresh run when there is none")
+    stale = [name for name in RUN_LOGS if (run_dir / name).exists()]
+    if stale:
+        raise FileExistsError(f"{run_dir} holds {', '.join(stale)} of a run that stopped before its first checkpoint "
+                              "(nothing to resume): remove them or choose another run_name, so the logs of two runs "
+                              "do not mix")
+    return None
 
 
 # =================================================================================== trainer
@@ -100,6 +133,8 @@ class PolicyTrainer:
         self.updates = 0
         self.window = EpisodeWindow(cfg.episode_window)
         self._closed = False
+        self._failed = False
+        self._created_run_dir = not self.run_dir.exists()
         self._setup()
 
     # ------------------------------------------------------------------ setup
@@ -113,13 +148,8 @@ class PolicyTrainer:
         from torchrl.objectives.value import GAE
 
         cfg, ppo = self.cfg, self.cfg.ppo
-        last = self.ckpt_dir / "last.pt"
-        payload = None
-        if last.exists():
-            if not cfg.resume:
-                raise FileExistsError(
-                    f"{last} exists: pass resume=true to continue that run, or choose another run_name")
-            payload = load_policy_checkpoint(last, cfg.device)
+        last = check_run_dir(cfg, self.run_dir)
+        payload = None if last is None else load_policy_checkpoint(last, cfg.device)
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
         self._seed_everything(cfg.seed)
@@ -128,10 +158,16 @@ class PolicyTrainer:
         self.encoder = load_frozen_encoder(cfg.encoder, cfg.device) if cfg.policy.variant == "prism" else None
         if self.encoder is not None:
             cfg.policy.style_dim = int(self.encoder.out_dim)  # D of the style vector
-        # the network needs the action spec: build one env-less probe of the spec from a tiny env
+        # the network's input sizes and action spec come from the env's specs: probe a one-env copy
         probe = (self.env_factory or default_env_factory)(1, cfg.seed, cfg.device, cfg.env)
         action_spec = probe.action_spec_unbatched
+        shapes = {name: probe.observation_spec[keys.OBSERVATION, name].shape[-1] for name in ("lidar", "humans")}
         probe.close()
+        cfg.policy.lidar_rays = int(shapes["lidar"])
+        if shapes["humans"] != cfg.policy.human_geometry_dim:
+            raise ValueError(f"policy.human_geometry_dim={cfg.policy.human_geometry_dim} but the env's "
+                             f"('observation', 'humans') rows have {shapes['humans']} values")
+        cfg.policy.validate()
         self.net = HeightActorCritic(cfg.policy, action_spec).to(self.device)
         self.signature = {**self.net.signature(), "encoder": encoder_signature(self.encoder)}
 
@@ -239,7 +275,8 @@ class PolicyTrainer:
             from torch.utils.tensorboard import SummaryWriter
             from torchrl.record.loggers import TensorboardLogger
 
-            purge = self.frames if self.updates > 0 else None
+            # purge what the killed run logged after its checkpoint; keep the checkpoint's own step
+            purge = self.frames + 1 if self.updates > 0 else None
 
             class _Logger(TensorboardLogger):
                 """torchrl's TensorboardLogger whose writer purges events after the resume step."""
@@ -404,6 +441,9 @@ class PolicyTrainer:
                     break
                 t0 = time.perf_counter()
             self.save(final=True)
+        except BaseException:
+            self._failed = True
+            raise
         finally:
             bar.close()
             collector.shutdown(close_env=cfg.collector == "async")
@@ -438,6 +478,24 @@ class PolicyTrainer:
         if self.logger is not None:
             self.logger.experiment.flush()
             self.logger.experiment.close()
+        if self._failed and not (self.ckpt_dir / "last.pt").exists():
+            self._remove_run_files()
+
+    def _remove_run_files(self) -> None:
+        """A fresh run that failed before its first checkpoint cannot be resumed: remove what it wrote
+        (``config.json`` and :data:`RUN_LOGS`), and the run directory if this run made it and it is empty,
+        so a new run in the same place starts clean."""
+        import shutil
+
+        for name in ("config.json", *RUN_LOGS):
+            path = self.run_dir / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+        for path in (self.ckpt_dir, self.run_dir if self._created_run_dir else None):
+            if path is not None and path.is_dir() and not any(path.iterdir()):
+                path.rmdir()
 
     def __enter__(self):
         return self
@@ -455,21 +513,25 @@ def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
 
 
 # ======================================================================================= Hydra
-def main() -> None:
-    """``prism-train`` console script (Hydra)."""
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import DictConfig, OmegaConf
+def _validate(values: Mapping[str, Any], run_dir: Path | None) -> TrainConfig:
+    """The whole ``prism-train`` config, and what ``resume`` finds in the run directory."""
+    cfg = TrainConfig.from_dict(values)
+    if run_dir is not None:
+        check_run_dir(cfg, run_dir)
+    return cfg
 
-    @hydra.main(config_path=str(CONF_DIR), config_name="train", version_base=None)
-    def _main(dcfg: DictConfig) -> None:
-        values = OmegaConf.to_container(dcfg, resolve=True)
-        cfg = TrainConfig.from_dict(values)  # fails here, before any work, on a bad value
-        run_dir = HydraConfig.get().runtime.output_dir
-        metrics = train(cfg, run_dir)
-        print(json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
 
-    _main()
+def _job(cfg: TrainConfig, run_dir: Path) -> None:
+    metrics = train(cfg, run_dir)
+    print(json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``prism-train`` console script (Hydra): every job's config and run directory are checked
+    before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.launch import hydra_app
+
+    hydra_app("prism-train", "train", _validate, _job, argv, job_name="policy")
 
 
 if __name__ == "__main__":

@@ -121,6 +121,31 @@ def test_save_load_roundtrip_atomic(tmp_path: Path, frames: TensorDict) -> None:
         load_dataset(tmp_path / "nowhere")
 
 
+def test_dataset_content_checksum(tmp_path: Path, frames: TensorDict) -> None:
+    from prism_rl.data import DatasetError
+
+    cfg = tiny(tmp_path)
+    path = save_dataset(split_by_episode(frames, cfg.split, cfg.seed), cfg, cfg.path)
+    meta = json.loads((path / "meta.json").read_text())
+    assert all(len(meta["splits"][name]["sha256"]) == 64 for name in ("train", "val", "test"))
+    # one value changed inside a memory-mapped file
+    history = path / "train" / "history.memmap"
+    raw = bytearray(history.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    history.write_bytes(bytes(raw))
+    with pytest.raises(DatasetError, match=r"split 'train' does not match its content checksum"):
+        load_dataset(path)
+    assert set(load_dataset(path, splits=("val", "test"))) == {"val", "test"}
+    # a dataset written before checksums existed still loads
+    for split in meta["splits"].values():
+        del split["sha256"]
+    (path / "meta.json").write_text(json.dumps(meta))
+    assert load_dataset(path, splits=("train",))["train"].num_frames == meta["splits"]["train"]["frames"]
+    (path / "meta.json").write_text('{"format_version": 1, "spl')
+    with pytest.raises(DatasetError, match="meta.json is not readable JSON"):
+        load_dataset(path)
+
+
 def test_batches_crop_padding_slots(frames: TensorDict) -> None:
     data = InteractionFrames(frames)
     batches = list(data.batches(16))
@@ -186,7 +211,7 @@ def test_goal_seeker_is_seeded() -> None:
         ({"interaction_radius": -1.0}, ValueError, "interaction_radius=-1.0 must be > 0 or null"),
         ({"behaviour": {"epsilon": 2.0}}, ValueError, "behaviour.epsilon=2.0 must be in \\[0, 1\\]"),
         ({"behaviour": {"eps": 0.1}}, TypeError, "unknown data.behaviour option\\(s\\) \\['eps'\\]"),
-        ({"samples": 3}, TypeError, "unknown data option\\(s\\) \\['samples'\\]; valid options: .*num_samples"),
+        ({"samples": 3}, TypeError, "unknown data option\\(s\\) \\['samples'\\] \\(did you mean num_samples\\?\\)"),
     ],
 )
 def test_config_errors(values, error, message) -> None:

@@ -163,10 +163,12 @@ def test_config_override_and_validation():
     assert PrismEncoder(cfg, D=16).config == PrismEncoderConfig(d_model=32, heads=4, D=16)
     for field, value, pattern in [
         ("T", 0, r"PrismEncoderConfig.T must be an int >= 1, got 0"),
-        ("D", 2.5, r"PrismEncoderConfig.D must be an int >= 1"),
+        ("D", 2.5, r"PrismEncoderConfig.D=2.5 must be an integer"),
+        ("pe_base", float("inf"), r"PrismEncoderConfig.pe_base=inf must be finite"),
+        ("norm_first", "yes", r"PrismEncoderConfig.norm_first='yes' must be true or false"),
         ("heads", 3, r"heads \(3\) must divide d_model \(64\)"),
         ("dropout", 1.0, r"dropout must be in \[0, 1\), got 1.0"),
-        ("layers", True, r"layers must be an int >= 1"),
+        ("layers", True, r"PrismEncoderConfig.layers=True must be an integer"),
     ]:
         with pytest.raises(ValueError, match=pattern):
             PrismEncoderConfig(**{field: value})

@@ -162,14 +162,20 @@ def test_each_table1_row_composes(row: str) -> None:
 def test_config_errors_name_the_field(tmp_path: Path) -> None:
     with pytest.raises(TypeError, match="unknown optim option\\(s\\) \\['lr_max'\\]"):
         config_from_dict({"optim": {"lr_max": 1.0}})
-    with pytest.raises(ValueError, match="schedule.name='step'; allowed: cosine, linear, constant"):
+    with pytest.raises(ValueError, match="schedule.name='step' unknown; allowed: cosine, linear, constant"):
         config_from_dict({"schedule": {"name": "step"}})
     with pytest.raises(ValueError, match="encoder.T=10 must equal data.history=30"):
         config_from_dict({"encoder": {"T": 10}})
     with pytest.raises(TypeError, match="unknown data option"):
         config_from_dict({"data": {"samples": 3}})
-    with pytest.raises(ValueError, match="recon_units='metres'; allowed: raw, standardized"):
+    with pytest.raises(ValueError, match="recon_units='metres' unknown; allowed: raw, standardized"):
         config_from_dict({"recon_units": "metres"})
+    with pytest.raises(ValueError, match="objective.recon_weight=nan must be finite"):
+        config_from_dict({"objective": {"recon_weight": float("nan")}})
+    with pytest.raises(ValueError, match=r"optim.betas=\(0.9, 1.5\) must be two numbers in \[0, 1\)"):
+        config_from_dict({"optim": {"betas": [0.9, 1.5]}})
+    with pytest.raises(ValueError, match="data.env.dt=inf must be finite"):
+        config_from_dict({"data": {"env": {"dt": float("inf")}}})
 
 
 @pytest.mark.parametrize("units", ["raw", "standardized"])

@@ -179,13 +179,14 @@ class FakeCrowdEnv(EnvBase):
                               keys.DONE: term | trunc})
 
 
-def fake_env_factory(num_envs, seed, device, env_cfg):
-    """``PolicyTrainer`` env factory: ``env_cfg`` may hold ``max_steps`` / ``humans``."""
-    extra = {k: v for k, v in dict(env_cfg).items() if k in ("max_steps", "humans")}
+def fake_env_factory(num_envs, seed, device, env_cfg, **extra):
+    """``PolicyTrainer`` env factory (``env_cfg``, a validated ``SimConfig`` mapping, is not read);
+    ``extra``: ``FakeCrowdEnv`` options (bind them with ``functools.partial``)."""
     return FakeCrowdEnv(num_envs=num_envs, seed=seed, device=device, **extra)
 
 
 # ======================================================================================== tests
+import functools
 import json
 import os
 import pickle
@@ -228,9 +229,8 @@ def weights(net):
 @pytest.mark.parametrize("variant", ["height", "prism", "oracle"])
 def test_one_update_changes_weights(tmp_path, variant):
     # 40-step episodes and rollouts: the PRISM history reaches its 30 frames, so z is not all zero
-    cfg = tiny_config(variant, total_frames=160, env={"max_steps": 40}, ppo={"rollout_steps": 40},
-                      prism={"every": 5, "gate_radius": 10.0})
-    trainer = PolicyTrainer(cfg, tmp_path, fake_env_factory)
+    cfg = tiny_config(variant, total_frames=160, ppo={"rollout_steps": 40}, prism={"every": 5, "gate_radius": 10.0})
+    trainer = PolicyTrainer(cfg, tmp_path, functools.partial(fake_env_factory, max_steps=40))
     if variant == "prism":
         seen = []
         original = trainer.loss.forward

@@ -95,7 +95,7 @@ def test_training_never_reads_the_stiffness_labels(tmp_path: Path) -> None:
     ({"mask_ratio": 1.0}, ValueError, r"mask_ratio=1.0 must be in \(0, 1\)"),
     ({"mask_ratio": 0.0}, ValueError, r"mask_ratio=0.0 must be in \(0, 1\)"),
     ({"future_frames": T}, ValueError, f"future_frames={T} must be < T={T}"),
-    ({"name": "t5p"}, ValueError, "model.name='t5p'; allowed: prism, t4p"),
+    ({"name": "t5p"}, ValueError, "model.name='t5p' unknown; allowed: prism, t4p"),
     ({"dmodel": 8}, TypeError, r"unknown model=t4p option\(s\) \['dmodel'\]"),
     ({"name": "prism", "d_model": 8}, TypeError, "model=prism takes no option"),
 ])
