@@ -43,9 +43,13 @@ render: false             # true: top-down GIFs of the first render_options.epis
 render_options:
   episodes: 1
   every: 2                # one frame per 2 control steps (0.2 s)
-  width: 320
+  width: 320               # arena view, pixels
   height: 320
+  legend_height: 40       # strip below the arena: the mu colour bar (0: none)
   dpi: 100
+  heading_length: 0.6     # m, the robot's heading arrow
+  velocity_seconds: 1.5   # each human's velocity arrow: this many seconds of motion
+  final_frame_seconds: 2.0  # the last frame (outcome written over it) shows this long
   playback_speed: 2.0     # x real time
   gif: true               # <job dir>/videos/episode_<k>.gif
   tensorboard: true       # and an animated image in TensorBoard

@@ -5,8 +5,9 @@
   statistics, then the outcome rates.
 - ``prism-rl headroom [hydra overrides]`` / ``prism-rl headroom-report <sweep dir>``: what knowing
   each pedestrian's stiffness is worth to a model-predictive planner (:mod:`prism_rl.headroom`).
-- ``prism-rl quickstart [--out outputs/quickstart] [--smoke] ...``: the whole pipeline at small
-  scale (:mod:`prism_rl.eval.quickstart`).
+- ``prism-rl quickstart [--out outputs/quickstart] [--smoke] [key=value ...]``: Table 2 from the
+  shipped trained checkpoints, then the whole pipeline from scratch as a wiring demo
+  (:mod:`prism_rl.eval.quickstart`, budgets in ``conf/quickstart/``).
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ def main(argv: list[str] | None = None) -> None:
     ro.add_argument("--seed", type=int, default=0)
     sub.add_parser("headroom", help="model-predictive headroom probe, one cell per Hydra job (conf/headroom.yaml)")
     sub.add_parser("headroom-report", help="headroom table and figure from probe cells")
-    sub.add_parser("quickstart", help="the whole pipeline at small scale (see prism-rl quickstart --help)")
+    sub.add_parser("quickstart", help="Table 2 from the shipped checkpoints, then a from-scratch wiring demo "
+                                      "(see prism-rl quickstart --help)")
     args = parser.parse_args(argv)
     if args.command == "rollout":
         _rollout_main(args)

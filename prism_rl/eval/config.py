@@ -108,8 +108,14 @@ class RenderConfig:
         episodes: how many evaluation scenarios to render (the first ones of the list; each is
             replayed alone, deterministically, so it is the episode the records hold).
         every: keep one frame every this many control steps.
-        width, height: PyBullet camera image size in pixels.
-        dpi: matplotlib figure resolution (the figure is width x height pixels).
+        width, height: PyBullet camera image size in pixels (the arena view).
+        legend_height: pixels of the strip below the arena holding the mu colour bar; a frame is
+            ``[height + legend_height, width, 3]``.
+        dpi: matplotlib figure resolution (sets the size of text and lines in points).
+        heading_length: length (m) of the arrow drawn along the robot's heading.
+        velocity_seconds: each human's velocity arrow shows this many seconds of motion
+            (0.5 m/s -> 0.75 m at 1.5 s).
+        final_frame_seconds: how long the GIF shows the final frame (the outcome written over it).
         playback_speed: GIF playback speed relative to real time (1: real time).
         gif: write ``videos/episode_<k>.gif``.
         tensorboard: add each video to the job's TensorBoard run (an animated image summary).
@@ -119,7 +125,11 @@ class RenderConfig:
     every: int = 2
     width: int = 320
     height: int = 320
+    legend_height: int = 40
     dpi: int = 100
+    heading_length: float = 0.6
+    velocity_seconds: float = 1.5
+    final_frame_seconds: float = 2.0
     playback_speed: float = 2.0
     gif: bool = True
     tensorboard: bool = True
@@ -131,7 +141,8 @@ class RenderConfig:
         c = Checker(self, prefix).types()
         for name in ("episodes", "every", "width", "height", "dpi"):
             c.at_least(name, 1)
-        c.positive("playback_speed")
+        c.nonnegative("legend_height")
+        c.positive("heading_length", "velocity_seconds", "final_frame_seconds", "playback_speed")
         c.done()
 
 

@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -102,6 +103,7 @@ def run_episodes(
     deterministic: bool = True,
     max_batched_steps: int = 0,
     metadata: Mapping[str, Any] | None = None,
+    progress: str | None = None,
 ) -> list[dict[str, Any]]:
     """Play scenarios ``0 .. num_episodes - 1`` of ``env``'s replay list once each; one record each.
 
@@ -115,6 +117,8 @@ def run_episodes(
         max_batched_steps: safety cap on batched steps (0: ``(ceil(N / E) + 1) * (time limit + 1)``,
             more than the env's time limit can ever need).
         metadata: fields copied into every record (e.g. ``setting``, ``policy``, ``seed``, ``eval_seed``).
+        progress: a label: show a tqdm bar on stderr (episodes done, rate, ETA, success so far);
+            None: silent.
 
     Returns:
         ``N`` records ordered by ``episode``: :data:`RECORD_FIELDS` (those ``metadata`` gives, and
@@ -143,9 +147,13 @@ def run_episodes(
     remaining = num_episodes
     returns = torch.zeros(n, dtype=torch.float64)
     mode = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    from tqdm import tqdm
+
+    successes = 0
     td = env.reset()
     playing = base.scenario_index.copy()  # scenario index of each env's current episode
-    with set_exploration_type(mode):
+    with set_exploration_type(mode), tqdm(total=num_episodes, desc=progress, unit="episode", file=sys.stderr,
+                                          disable=progress is None, dynamic_ncols=True) as bar:
         for _ in range(max_batched_steps):
             td = policy(td)
             out, td = env.step_and_maybe_reset(td)
@@ -161,6 +169,9 @@ def run_episodes(
                         records[k] = _record(k, scenarios[k], {name: v[i] for name, v in stats.items()},
                                              float(returns[i]), meta)
                         remaining -= 1
+                        successes += records[k]["success"]
+                        bar.set_postfix(success=f"{successes / (num_episodes - remaining):.2f}", refresh=False)
+                        bar.update(1)
                 returns[torch.from_numpy(done)] = 0.0
                 playing = base.scenario_index.copy()  # the auto-reset has moved the ended envs on
                 if remaining == 0:

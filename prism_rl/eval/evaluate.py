@@ -115,7 +115,8 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
         cfg: a validated :class:`EvaluateConfig` or a mapping of its fields (validated here, before any work).
         out_dir: the job directory.
         bundle: an already built policy (tests; default: :func:`build_bundle`).
-        progress: print one line when done.
+        progress: tqdm bars on stderr while the episodes (episodes done, ETA, success so far) and
+            the videos (simulated steps) run, and one line on stdout when done.
 
     Returns:
         the summary dict (also in ``summary.json``).
@@ -139,10 +140,11 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
     if ablation is not None:
         env.append_transform(ablation)
     meta = {"setting": sim_config.setting, "policy": cfg.method, "seed": cfg.seed, "eval_seed": cfg.eval_seed}
+    label = f"{cfg.method} seed={cfg.seed} {sim_config.setting}" if progress else None
     try:
         t_run = time.perf_counter()
         records = run_episodes(env, bundle.policy, cfg.episodes, deterministic=cfg.deterministic,
-                               max_batched_steps=cfg.max_batched_steps, metadata=meta)
+                               max_batched_steps=cfg.max_batched_steps, metadata=meta, progress=label)
         run_seconds = time.perf_counter() - t_run
     finally:
         env.close()
@@ -163,7 +165,7 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
                 if value == value:  # skip NaN
                     writer.add_scalar(f"eval/{sim_config.setting}/{name}", value, bundle.info.get("frames", 0))
         if cfg.render:
-            result["videos"] = _render(cfg, bundle, scenarios, out_dir, writer)
+            result["videos"] = _render(cfg, bundle, scenarios, out_dir, writer, label)
     finally:
         if writer is not None:
             writer.flush()
@@ -177,7 +179,8 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
     return result
 
 
-def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, writer) -> list[dict[str, Any]]:
+def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, writer,
+            label: str | None) -> list[dict[str, Any]]:
     from prism_rl.eval.render import add_gif_to_tensorboard, render_episode, write_gif
 
     videos = []
@@ -188,7 +191,8 @@ def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path,
             env.append_transform(ablation)
         try:
             title = f"{cfg.method} seed {cfg.seed} | {scenarios[k].num_humans} humans | episode {k}"
-            episode = render_episode(env, bundle.policy, cfg.render_options, deterministic=cfg.deterministic, title=title)
+            episode = render_episode(env, bundle.policy, cfg.render_options, deterministic=cfg.deterministic,
+                                     title=title, progress=label and f"{label} video {k}")
         finally:
             env.close()
         entry = {"episode": k, "outcome": episode.outcome, "frames": int(episode.frames.shape[0])}

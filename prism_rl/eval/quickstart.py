@@ -1,160 +1,443 @@
-"""The whole pipeline at small scale: ``python -m prism_rl.eval.quickstart [--out outputs/quickstart]``.
+"""``prism-rl quickstart``: a trained result first, then the whole pipeline from scratch as a wiring demo.
 
-dataset -> encoder (phase 1, ``full`` objective) -> ``height`` and ``prism`` policies (PPO) ->
-evaluation on all five settings (with a video per job) -> Table 2 and learning curves, all under
-``--out``. Each stage is the project's own Hydra entry point run as a subprocess, driven only by
-config overrides, so the quickstart does exactly what the documented commands do::
+Part 1, **shipped checkpoints** (a real Table 2, in minutes): the trained ``height`` and ``prism``
+policies in ``docs/results/checkpoints/`` (three training seeds each; ``prism`` reads the phase-1
+encoder shipped beside them) play the same fixed evaluation scenarios in all five settings, with a
+video per policy and setting; ``prism-report`` turns the records into Table 2, printed with where the
+checkpoints come from (frames trained, seeds)::
+
+    python -m prism_rl.eval.cli -m variant=height seed=0,1,2 env=<5 settings> \\
+        checkpoint_template=docs/results/checkpoints/'${variant}_seed${seed}.pt' ...          (prism-eval)
+    python -m prism_rl.eval.cli -m variant=prism ... encoder_checkpoint=docs/results/checkpoints/encoder.pt
+    python -m prism_rl.eval.report <out>/shipped --no-curves --ci-method t                     (prism-report)
+
+Part 2, **wiring demo** (tiny budgets, not a result): dataset -> encoder -> ``height`` and ``prism``
+policies trained from scratch -> evaluation -> report, each stage the project's own entry point::
 
     python -m prism_rl.train.encoder objective=full data.build_if_missing=true ...   (prism-train-encoder)
     python -m prism_rl.train.ppo -m policy=height,prism encoder.checkpoint=...    (prism-train)
-    python -m prism_rl.eval.cli -m variant=height,prism env=<5 settings> render=true  (prism-eval)
-    prism-report <out>/eval --runs <out>/policy
+    python -m prism_rl.eval.cli -m variant=height,prism env=<5 settings> ...          (prism-eval)
+    python -m prism_rl.eval.report <out>/demo/eval --runs <out>/demo/policy          (prism-report)
 
-The numbers it prints are a small-scale demonstration (budgets in :class:`QuickstartConfig`), not
-the paper's results. ``--smoke`` shrinks every budget to check the wiring in a minute or two.
+Its policies are trained far too briefly to learn, so its table is only written to a file, labelled
+as a wiring demo, never printed as a comparison.
+
+Every stage runs as a subprocess whose whole output goes to ``<out>/logs/``; the terminal gets its
+progress (the stages' tqdm bars: frames / episodes / steps, rate, ETA), one line at least every
+``progress_seconds``. Budgets: :class:`QuickstartConfig`, mirrored by ``conf/quickstart/default.yaml``
+(``conf/quickstart/smoke.yaml``: ``--smoke``); any field can be overridden as ``key=value``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import queue
+import re
 import subprocess
 import sys
+import threading
 import time
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, TextIO
 
-from prism_rl.eval.config import check
+from prism_rl import CONF_DIR
+from prism_rl.eval.config import CHECKPOINT_VARIANTS, CI_METHODS, check, from_mapping
 
-__all__ = ["QuickstartConfig", "SMOKE", "stage_commands", "run_quickstart", "main"]
+__all__ = ["ShippedConfig", "DemoConfig", "QuickstartConfig", "load_config", "Stage", "shipped_stages",
+           "demo_stages", "run_stage", "run_quickstart", "main"]
 
-SETTINGS_SWEEP = "train,less_crowded,more_crowded,less_constrained,more_constrained"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _settings() -> list[str]:
+    from prism_rl.sim import SETTINGS
+
+    return list(SETTINGS)
+
+
+def _is_int(v, low: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+
+@dataclass
+class ShippedConfig:
+    """Part 1: the trained checkpoints that ship with the repository.
+
+    Attributes:
+        enabled: run part 1.
+        checkpoints: folder of ``<variant>_seed<seed>.pt`` (relative paths: to the repository root).
+        encoder: the phase-1 encoder the ``prism`` checkpoints read (relative: to ``checkpoints``).
+        variants: policies to evaluate (each needs its checkpoints).
+        seeds: training seeds to evaluate (the intervals are across them).
+        episodes: fixed evaluation scenarios per setting; every policy and seed plays the same ones
+            (docs/results: 500).
+        num_envs: envs stepped together per evaluation job.
+        render_seed: the seed whose jobs also write a video (one per policy and setting).
+        ci_method: ``t`` (Student-t across the training seeds, docs/results' choice for claims) or
+            ``hierarchical`` (bootstrap).
+        bootstrap: replicates for the intervals that bootstrap.
+    """
+
+    enabled: bool = True
+    checkpoints: str = "docs/results/checkpoints"
+    encoder: str = "encoder.pt"
+    variants: list = field(default_factory=lambda: ["height", "prism"])
+    seeds: list = field(default_factory=lambda: [0, 1, 2])
+    episodes: int = 20
+    num_envs: int = 10
+    render_seed: int = 0
+    ci_method: str = "t"
+    bootstrap: int = 2000
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.enabled, bool), f"shipped.enabled={self.enabled!r} must be true or false")
+        check(isinstance(self.variants, (list, tuple)) and len(self.variants) >= 1
+              and all(v in CHECKPOINT_VARIANTS for v in self.variants),
+              f"shipped.variants={self.variants!r}: a non-empty list of {', '.join(CHECKPOINT_VARIANTS)}")
+        check(isinstance(self.seeds, (list, tuple)) and len(self.seeds) >= 1 and all(_is_int(s, 0) for s in self.seeds),
+              f"shipped.seeds={self.seeds!r} must be a non-empty list of ints >= 0")
+        for name in ("episodes", "num_envs", "bootstrap"):
+            v = getattr(self, name)
+            check(_is_int(v, 2 if name == "bootstrap" else 1), f"shipped.{name}={v!r} must be an int >= "
+                  f"{2 if name == 'bootstrap' else 1}")
+        check(_is_int(self.render_seed, 0), f"shipped.render_seed={self.render_seed!r} must be an int >= 0")
+        check(self.ci_method in CI_METHODS, f"shipped.ci_method={self.ci_method!r} unknown; allowed: {', '.join(CI_METHODS)}")
+
+    def checkpoint_dir(self) -> Path:
+        path = Path(self.checkpoints)
+        return path if path.is_absolute() else REPO_ROOT / path
+
+    def encoder_path(self) -> Path:
+        path = Path(self.encoder)
+        return path if path.is_absolute() else self.checkpoint_dir() / path
+
+    def check_files(self) -> None:
+        """Every checkpoint it will read exists (before any work), else a message saying where it looked."""
+        missing = [str(self.checkpoint_dir() / f"{v}_seed{s}.pt") for v in self.variants for s in self.seeds
+                   if not (self.checkpoint_dir() / f"{v}_seed{s}.pt").is_file()]
+        if "prism" in self.variants and not self.encoder_path().is_file():
+            missing.append(str(self.encoder_path()))
+        check(not missing, f"shipped checkpoints missing: {', '.join(missing)} (they ship in a source checkout's "
+                           "docs/results/checkpoints/; set shipped.checkpoints=<folder> or shipped.enabled=false)")
+
+
+@dataclass
+class DemoConfig:
+    """Part 2: the pipeline from scratch at budgets that only check the wiring.
+
+    Attributes:
+        enabled: run part 2.
+        seed: the one training seed (encoder and policies).
+        dataset_samples: phase-1 targets (the paper: 1e5).
+        encoder_epochs, encoder_d_model: phase-1 epochs and encoder width (the default config: 10, 64).
+        policy_frames: PPO frames per policy (docs/results: 2e6, the paper: 2e8).
+        policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update.
+        eval_episodes: evaluation episodes per setting; ``eval_envs``: envs per evaluation job.
+        render: a video per policy and setting.
+        bootstrap: replicates of the report's intervals.
+    """
+
+    enabled: bool = True
+    seed: int = 0
+    dataset_samples: int = 1000
+    encoder_epochs: int = 1
+    encoder_d_model: int = 32
+    policy_frames: int = 4096
+    policy_envs: int = 16
+    policy_rollout: int = 64
+    eval_episodes: int = 2
+    eval_envs: int = 2
+    render: bool = False
+    bootstrap: int = 200
+
+    def __post_init__(self) -> None:
+        check(isinstance(self.enabled, bool), f"demo.enabled={self.enabled!r} must be true or false")
+        check(isinstance(self.render, bool), f"demo.render={self.render!r} must be true or false")
+        check(_is_int(self.seed, 0), f"demo.seed={self.seed!r} must be an int >= 0")
+        for name in ("dataset_samples", "encoder_epochs", "encoder_d_model", "policy_frames", "policy_envs",
+                     "policy_rollout", "eval_episodes", "eval_envs"):
+            v = getattr(self, name)
+            check(_is_int(v, 1), f"demo.{name}={v!r} must be an int >= 1")
+        check(_is_int(self.bootstrap, 2), f"demo.bootstrap={self.bootstrap!r} must be an int >= 2")
 
 
 @dataclass
 class QuickstartConfig:
-    """Budgets of the small-scale pipeline.
+    """Everything ``prism-rl quickstart`` reads (``conf/quickstart/default.yaml``).
 
     Attributes:
-        out: root directory of every artefact.
-        seed: the one training seed (policies and encoder).
-        dataset_samples: phase-1 targets (the paper: 1e5).
-        encoder_epochs: phase-1 epochs.
-        encoder_d_model: encoder width (the default config: 64).
-        policy_frames: PPO frames per policy (the paper: 2e8).
-        policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update.
-        eval_episodes: evaluation episodes per setting (the paper: 500).
-        eval_envs: envs per evaluation job.
-        bootstrap: replicates of the report's intervals.
+        out: root directory of every artefact (``shipped/``, ``demo/``, ``logs/``).
+        progress_seconds: the terminal gets a progress line at least this often while a stage runs
+            (also the stages' tqdm update interval).
+        shipped, demo: the two parts, see their classes.
     """
 
     out: str = "outputs/quickstart"
-    seed: int = 0
-    dataset_samples: int = 5000
-    encoder_epochs: int = 3
-    encoder_d_model: int = 64
-    policy_frames: int = 150_000
-    policy_envs: int = 32
-    policy_rollout: int = 64
-    eval_episodes: int = 100
-    eval_envs: int = 50
-    bootstrap: int = 1000
+    progress_seconds: float = 5.0
+    shipped: ShippedConfig = field(default_factory=ShippedConfig)
+    demo: DemoConfig = field(default_factory=DemoConfig)
 
     def __post_init__(self) -> None:
-        for name in ("dataset_samples", "encoder_epochs", "encoder_d_model", "policy_frames", "policy_envs",
-                     "policy_rollout", "eval_episodes", "eval_envs", "bootstrap"):
-            v = getattr(self, name)
-            check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, f"quickstart.{name}={v!r} must be an int >= 1")
+        if isinstance(self.shipped, Mapping):
+            self.shipped = from_mapping(ShippedConfig, self.shipped, "shipped")
+        if isinstance(self.demo, Mapping):
+            self.demo = from_mapping(DemoConfig, self.demo, "demo")
+        check(isinstance(self.out, str) and self.out != "", f"out={self.out!r} must be a non-empty path")
+        check(isinstance(self.progress_seconds, (int, float)) and not isinstance(self.progress_seconds, bool)
+              and self.progress_seconds > 0, f"progress_seconds={self.progress_seconds!r} must be a number > 0")
+        check(self.shipped.enabled or self.demo.enabled, "shipped.enabled and demo.enabled are both false: nothing to run")
 
 
-#: Tiny budgets: checks that the stages connect (minutes), says nothing about learning.
-SMOKE = dict(dataset_samples=300, encoder_epochs=1, encoder_d_model=16, policy_frames=256, policy_envs=4,
-             policy_rollout=32, eval_episodes=4, eval_envs=4, bootstrap=100)
+def load_config(budget: str = "default", overrides: Sequence[str] = ()) -> QuickstartConfig:
+    """``conf/quickstart/default.yaml``, then ``conf/quickstart/<budget>.yaml`` over it, then
+    ``key=value`` overrides (``demo.policy_frames=50000``); validated before any work."""
+    from omegaconf import OmegaConf
+
+    folder = CONF_DIR / "quickstart"
+    budgets = sorted(p.stem for p in folder.glob("*.yaml"))
+    check(budget in budgets, f"budget={budget!r} unknown; allowed: {', '.join(budgets)}")
+    merged = OmegaConf.load(folder / "default.yaml")
+    if budget != "default":
+        merged = OmegaConf.merge(merged, OmegaConf.load(folder / f"{budget}.yaml"))
+    for item in overrides:
+        check("=" in item, f"override {item!r} must be key=value (e.g. demo.policy_frames=50000)")
+    try:
+        merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
+    except Exception as err:  # a malformed dotlist
+        raise ValueError(f"overrides {list(overrides)}: {err}") from None
+    return from_mapping(QuickstartConfig, OmegaConf.to_container(merged, resolve=True), "quickstart")
 
 
-def stage_commands(cfg: QuickstartConfig) -> list[tuple[str, list[str]]]:
-    """``(stage name, argv)`` of each stage, in order."""
-    out = Path(cfg.out).resolve()
-    py = sys.executable
-    encoder_dir = out / "encoder"
-    encoder_ckpt = encoder_dir / "checkpoint_best.pt"
-    policy_dir = out / "policy"
+# ===================================================================================== stages
+@dataclass
+class Stage:
+    """One subprocess: ``name`` for the terminal, ``argv``, ``log`` (its whole output)."""
+
+    name: str
+    argv: list
+    log: Path
+
+
+def _eval_argv(variants: str, seeds: Sequence[int], common: Sequence[str]) -> list[str]:
+    return [sys.executable, "-m", "prism_rl.eval.cli", "-m", f"variant={variants}",
+            "seed=" + ",".join(str(s) for s in seeds), "env=" + ",".join(_settings()), *common]
+
+
+def shipped_stages(cfg: QuickstartConfig) -> list[Stage]:
+    """Part 1: per variant, the render seed's jobs (with videos), the other seeds, then the report."""
+    sc, out = cfg.shipped, Path(cfg.out).resolve()
+    logs = out / "logs"
+    template = str(sc.checkpoint_dir() / "${variant}_seed${seed}.pt")
+    stages = []
+    for variant in sc.variants:
+        common = [f"checkpoint_template={template}", f"episodes={sc.episodes}", f"num_envs={sc.num_envs}",
+                  f"outputs={out}", "sweep_name=shipped"]
+        if variant == "prism":
+            common.append(f"encoder_checkpoint={sc.encoder_path()}")
+        with_video = [s for s in sc.seeds if s == sc.render_seed]
+        others = [s for s in sc.seeds if s != sc.render_seed]
+        if with_video:
+            stages.append(Stage(f"shipped {variant}, seed {sc.render_seed}, 5 settings + videos",
+                                _eval_argv(variant, with_video, [*common, "render=true"]),
+                                logs / f"shipped_{variant}_videos.log"))
+        if others:
+            stages.append(Stage(f"shipped {variant}, seeds {', '.join(map(str, others))}, 5 settings",
+                                _eval_argv(variant, others, common), logs / f"shipped_{variant}.log"))
+    stages.append(Stage("shipped report (Table 2)", [
+        sys.executable, "-m", "prism_rl.eval.report", str(out / "shipped"), "--no-curves",
+        "--ci-method", sc.ci_method, "--bootstrap", str(sc.bootstrap)], logs / "shipped_report.log"))
+    return stages
+
+
+def demo_stages(cfg: QuickstartConfig) -> list[Stage]:
+    """Part 2: dataset + encoder, policies, evaluation, report, all under ``<out>/demo``."""
+    dc, out = cfg.demo, Path(cfg.out).resolve()
+    demo, logs, py = out / "demo", out / "logs", sys.executable
+    encoder_dir, policy_dir = demo / "encoder", demo / "policy"
     return [
-        ("dataset + encoder", [
-            py, "-m", "prism_rl.train.encoder", "objective=full", f"seed={cfg.seed}", f"epochs={cfg.encoder_epochs}",
-            "progress=false", "data.build_if_missing=true", f"data.path={out / 'datasets' / 'interactions'}",
-            f"data.num_samples={cfg.dataset_samples}", f"encoder.d_model={cfg.encoder_d_model}",
-            f"hydra.run.dir={encoder_dir}"]),
-        ("policies (height, prism)", [
-            py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"seed={cfg.seed}",
-            f"total_frames={cfg.policy_frames}", f"ppo.num_envs={cfg.policy_envs}", f"ppo.rollout_steps={cfg.policy_rollout}",
-            f"encoder.checkpoint={encoder_ckpt}", "progress=false", f"hydra.sweep.dir={policy_dir}"]),
-        ("evaluation (5 settings, videos)", [
-            py, "-m", "prism_rl.eval.cli", "-m", "variant=height,prism", f"seed={cfg.seed}", f"env={SETTINGS_SWEEP}",
-            f"episodes={cfg.eval_episodes}", f"num_envs={cfg.eval_envs}", f"train_dir={policy_dir}", "render=true",
-            f"outputs={out}", "sweep_name=eval"]),
-        ("report", [
-            py, "-m", "prism_rl.eval.report", str(out / "eval"), "--runs", str(policy_dir),
-            "--bootstrap", str(cfg.bootstrap)]),
+        Stage("demo dataset + encoder", [
+            py, "-m", "prism_rl.train.encoder", "objective=full", f"seed={dc.seed}", f"epochs={dc.encoder_epochs}",
+            "data.build_if_missing=true", f"data.path={demo / 'datasets' / 'interactions'}",
+            f"data.num_samples={dc.dataset_samples}", f"encoder.d_model={dc.encoder_d_model}",
+            f"hydra.run.dir={encoder_dir}"], logs / "demo_1_encoder.log"),
+        Stage("demo policies (height, prism)", [
+            py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"seed={dc.seed}",
+            f"total_frames={dc.policy_frames}", f"ppo.num_envs={dc.policy_envs}", f"ppo.rollout_steps={dc.policy_rollout}",
+            f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}", f"hydra.sweep.dir={policy_dir}"],
+            logs / "demo_2_policies.log"),
+        Stage("demo evaluation (5 settings)", _eval_argv("height,prism", [dc.seed], [
+            f"episodes={dc.eval_episodes}", f"num_envs={dc.eval_envs}", f"train_dir={policy_dir}",
+            f"render={str(dc.render).lower()}", f"outputs={demo}", "sweep_name=eval"]), logs / "demo_3_eval.log"),
+        Stage("demo report", [py, "-m", "prism_rl.eval.report", str(demo / "eval"), "--runs", str(policy_dir),
+                              "--bootstrap", str(dc.bootstrap)], logs / "demo_4_report.log"),
     ]
 
 
-def run_quickstart(cfg: QuickstartConfig, *, stream=sys.stdout) -> dict[str, Path]:
-    """Run the stages (stopping at the first failure with its command and log) and return where the
-    artefacts are."""
+# =================================================================================== progress
+#: a tqdm status fragment (its elapsed-time bracket: "[00:12<00:30, ..." or "[00:12, ...")
+_BAR = re.compile(r"\[\d+:\d\d(?::\d\d)?[<,\]]")
+#: lines worth showing as they come: Hydra's job announcements and the project's own summaries
+_MILESTONE = re.compile(r"\[HYDRA\]|^\[prism-")
+_LOG_STAMP = re.compile(r"^\[\d{4}-\d\d-\d\d [\d:,.]+\]")  # the timestamp Hydra's log lines start with
+
+
+def run_stage(stage: Stage, *, label: str, stream: TextIO, every: float, cwd: Path = REPO_ROOT) -> None:
+    """Run ``stage``, writing its whole output to ``stage.log`` and relaying its progress to ``stream``.
+
+    The child's tqdm bars update every ``every`` seconds (``TQDM_MININTERVAL``); the latest bar status
+    and every milestone line (``[HYDRA] ...``, ``[prism-...] ...``) are printed as they come, and a
+    heartbeat with the elapsed time when nothing else was shown for ``every`` seconds.
+
+    Raises:
+        RuntimeError: the stage failed; the message has its exit code, log path and the log's tail.
+    """
+    stage.log.parent.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, TQDM_MININTERVAL=str(every), PYTHONUNBUFFERED="1")
+    t0 = last_shown = time.monotonic()
+
+    def show(text: str) -> None:
+        nonlocal last_shown
+        print(f"[quickstart {label}] {text}", file=stream, flush=True)
+        last_shown = time.monotonic()
+
+    with open(stage.log, "wb") as log:
+        log.write((" ".join(map(str, stage.argv)) + "\n\n").encode())
+        log.flush()
+        proc = subprocess.Popen(stage.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd, env=env)
+        chunks: queue.Queue = queue.Queue()
+
+        def pump() -> None:
+            while chunk := proc.stdout.read1(65536):
+                chunks.put(chunk)
+            chunks.put(None)
+
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
+        pending, tail = "", b""
+        while True:
+            try:
+                chunk = chunks.get(timeout=every)
+            except queue.Empty:
+                chunk = b""
+            if chunk is None:
+                break
+            log.write(chunk)
+            log.flush()
+            *parts, tail = re.split(rb"[\r\n]", tail + chunk)
+            for part in parts:
+                text = part.decode(errors="replace").strip()
+                if _MILESTONE.search(text):
+                    show(_LOG_STAMP.sub("", text))
+                elif _BAR.search(text):
+                    pending = text
+            if time.monotonic() - last_shown >= every:
+                show(pending or f"running, {time.monotonic() - t0:.0f} s (log: {stage.log})")
+                pending = ""
+        code = proc.wait()
+        reader.join()
+    if code != 0:
+        lines = stage.log.read_text(errors="replace").replace("\r", "\n").splitlines()
+        tail_text = "\n".join(line for line in lines if line.strip())[-3000:]
+        raise RuntimeError(f"quickstart stage '{stage.name}' failed (exit {code}); command and log: {stage.log}\n{tail_text}")
+    show(f"done in {time.monotonic() - t0:.0f} s")
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository root when inside it (as a newcomer would type it)."""
+    try:
+        return str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
+def shipped_provenance(cfg: QuickstartConfig) -> str:
+    """Where the evaluated checkpoints come from, read from the evaluation jobs' ``summary.json``
+    (frames trained, training setting, seeds) and what was evaluated here."""
+    sc, sweep = cfg.shipped, Path(cfg.out).resolve() / "shipped"
+    by_variant: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted(sweep.glob("*/summary.json")):
+        summary = json.loads(path.read_text())
+        by_variant.setdefault(str(summary["policy"]), []).append(summary)
+    lines = ["TABLE 2 FROM THE SHIPPED TRAINED CHECKPOINTS (not trained here):"]
+    for variant in sc.variants:
+        jobs = by_variant.get(variant, [])
+        seeds = sorted({int(j["seed"]) for j in jobs})
+        frames = sorted({int(j["policy_info"]["frames"]) for j in jobs})
+        trained_in = sorted({str(j["policy_info"].get("train_setting")) for j in jobs})
+        line = (f"  {variant:6s} {_shown(sc.checkpoint_dir())}/{variant}_seed{{{','.join(map(str, seeds))}}}.pt: "
+                f"{' / '.join(f'{f:,}' for f in frames)} PPO frames each, trained in '{', '.join(trained_in)}', "
+                f"training seeds {', '.join(map(str, seeds))}")
+        if variant == "prism":
+            line += f"; phase-1 encoder {_shown(sc.encoder_path())}"
+        lines.append(line)
+    n_seeds = len(sc.seeds)
+    lines.append(f"  Evaluated here: {sc.episodes} fixed scenarios per setting, the same for every policy and seed "
+                 f"({sc.episodes * n_seeds} paired episodes per setting and policy, "
+                 f"{len(_settings()) * sc.episodes * n_seeds} over the {len(_settings())} settings); intervals: {'Student-t across the training seeds' if sc.ci_method == 't' else 'bootstrap'}.")
+    lines.append("  docs/results/ evaluates the same checkpoints on 500 scenarios per setting and seed "
+                 "(docs/results/README.md: what they show and how they were trained).")
+    return "\n".join(lines)
+
+
+def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dict[str, Path]:
+    """Run part 1 (printing its Table 2) and part 2, stopping at the first failed stage with its
+    command and log; return where the artefacts are."""
+    if cfg.shipped.enabled:
+        cfg.shipped.check_files()
     out = Path(cfg.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    logs = out / "logs"
-    logs.mkdir(exist_ok=True)
-    t0 = time.perf_counter()
-    for k, (name, argv) in enumerate(stage_commands(cfg)):
-        log = logs / f"{k + 1}_{name.split(' ')[0]}.log"
-        t = time.perf_counter()
-        print(f"[quickstart] {k + 1}/4 {name} ... (log: {log})", file=stream, flush=True)
-        with open(log, "w") as f:
-            f.write(" ".join(argv) + "\n\n")
-            f.flush()
-            res = subprocess.run(argv, stdout=f, stderr=subprocess.STDOUT, cwd=Path(__file__).resolve().parents[2])
-        if res.returncode != 0:
-            tail = "".join(log.read_text().splitlines(keepends=True)[-30:])
-            raise RuntimeError(f"quickstart stage '{name}' failed (exit {res.returncode}); command and log: {log}\n{tail}")
-        print(f"[quickstart]     done in {time.perf_counter() - t:.0f} s", file=stream, flush=True)
-    where = {
-        "table2 (markdown)": out / "eval" / "report" / "table2.md",
-        "table2 (csv, latex)": out / "eval" / "report",
-        "learning curves": out / "eval" / "report" / "learning_curves.png",
-        "videos": out / "eval",
-        "tensorboard": out,
-        "encoder checkpoint": out / "encoder" / "checkpoint_best.pt",
-        "policy checkpoints": out / "policy",
-    }
-    table = where["table2 (markdown)"]
-    print(f"\n[quickstart] finished in {time.perf_counter() - t0:.0f} s. SMALL-SCALE DEMONSTRATION: "
-          f"{cfg.policy_frames:,} PPO frames per policy (paper: 200,000,000), {cfg.dataset_samples:,} phase-1 "
-          f"samples (paper: 100,000), {cfg.eval_episodes} episodes per setting (paper: 500), one seed; "
-          "not the paper's numbers.\n", file=stream)
-    if table.is_file():
-        print(table.read_text(), file=stream)
+    t0 = time.monotonic()
+    shipped = shipped_stages(cfg) if cfg.shipped.enabled else []
+    demo = demo_stages(cfg) if cfg.demo.enabled else []
+    total = len(shipped) + len(demo)
+    where: dict[str, Path] = {}
+    for k, stage in enumerate(shipped + demo):
+        label = f"{k + 1}/{total}"
+        print(f"[quickstart {label}] {stage.name} ... (log: {stage.log})", file=stream, flush=True)
+        run_stage(stage, label=label, stream=stream, every=cfg.progress_seconds)
+        if shipped and stage is shipped[-1]:
+            table = out / "shipped" / "report" / "table2.md"
+            print("\n" + shipped_provenance(cfg) + "\n", file=stream)
+            print(table.read_text(), file=stream, flush=True)
+            where |= {"shipped Table 2": table, "shipped videos": out / "shipped"}
+    if cfg.demo.enabled:
+        dc = cfg.demo
+        where |= {"demo table (wiring demo, not a result)": out / "demo" / "eval" / "report" / "table2.md",
+                  "demo learning curves": out / "demo" / "eval" / "report" / "learning_curves.png",
+                  "demo encoder": out / "demo" / "encoder" / "checkpoint_best.pt",
+                  "demo policies": out / "demo" / "policy"}
+        print(f"\n[quickstart] WIRING DEMO, {dc.policy_frames:,} PPO frames per policy, NOT A RESULT: every stage "
+              f"ran from scratch (dataset {dc.dataset_samples:,} samples, encoder {dc.encoder_epochs} epochs, "
+              f"{dc.eval_episodes} episodes per setting). Policies this short have not learned, so their table "
+              "is not printed as a comparison; the trained result is the shipped Table 2 above "
+              "(docs/results/ for 500 episodes per seed).", file=stream)
+    print(f"\n[quickstart] finished in {time.monotonic() - t0:.0f} s; files:", file=stream)
     where = {name: path for name, path in where.items() if path.exists()}
     for name, path in where.items():
-        print(f"  {name:22s} {path}", file=stream)
-    print(f"  (videos: {out / 'eval'}/*/videos/*.gif; TensorBoard: tensorboard --logdir {out})", file=stream)
+        print(f"  {name:40s} {path}", file=stream)
+    print(f"  (videos: {out}/*/*/videos/*.gif or {out}/shipped/*/videos/; TensorBoard: tensorboard --logdir {out}; "
+          f"logs: {out / 'logs'})", file=stream, flush=True)
     return where
 
 
 def main(argv: list[str] | None = None) -> None:
-    defaults = QuickstartConfig()
-    parser = argparse.ArgumentParser(prog="python -m prism_rl.eval.quickstart", description=__doc__,
+    parser = argparse.ArgumentParser(prog="prism-rl quickstart", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", default=defaults.out)
-    parser.add_argument("--smoke", action="store_true", help="tiny budgets: check the wiring only")
-    for name in ("policy_frames", "dataset_samples", "eval_episodes"):
-        parser.add_argument("--" + name.replace("_", "-"), type=int, default=None)
+    parser.add_argument("overrides", nargs="*", help="key=value overrides of conf/quickstart/default.yaml, "
+                                                     "e.g. shipped.episodes=50 demo.enabled=false")
+    parser.add_argument("--out", default=None, help="output root (default: conf/quickstart/default.yaml's out)")
+    parser.add_argument("--smoke", action="store_true", help="conf/quickstart/smoke.yaml: tiny budgets, wiring only")
     args = parser.parse_args(argv)
-    cfg = replace(defaults, out=args.out, **(SMOKE if args.smoke else {}))
-    overrides = {n: getattr(args, n) for n in ("policy_frames", "dataset_samples", "eval_episodes")
-                 if getattr(args, n) is not None}
-    cfg = replace(cfg, **overrides)
-    print("[quickstart] budgets: " + ", ".join(f"{k}={v}" for k, v in asdict(cfg).items()))
+    overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
+    try:
+        cfg = load_config("smoke" if args.smoke else "default", overrides)
+    except ValueError as err:
+        parser.error(str(err))
+    print("[quickstart] config: " + json.dumps(asdict(cfg)), flush=True)
     run_quickstart(cfg)
 
 

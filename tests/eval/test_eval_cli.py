@@ -38,6 +38,7 @@ def test_joblib_multirun_then_report(tmp_path, capsys):
     res = _prism_eval(["-m", "variant=goal,random", *TINY, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], tmp_path)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Joblib.Parallel" in res.stdout + res.stderr
+    assert "goal seed=0 train: 100%" in res.stderr and "3/3" in res.stderr  # each job's episode bar
     sweep = tmp_path / "sweep"
     _check_sweep(sweep)
     report_main([str(sweep), "--bootstrap", "100"])
@@ -114,21 +115,3 @@ def test_basic_launcher_runs_jobs_in_one_process_without_leaks(tmp_path, monkeyp
         acc = EventAccumulator(str(sweep / job / "tb"))
         acc.Reload()
         assert "eval/train/success" in acc.Tags()["scalars"]
-
-
-
-@pytest.mark.slow
-def test_quickstart_smoke(tmp_path):
-    """The whole pipeline with tiny budgets (about 1.5 minutes here): every stage connects."""
-    import io
-    from dataclasses import replace
-
-    from prism_rl.eval.quickstart import SMOKE, QuickstartConfig, run_quickstart
-
-    out = io.StringIO()
-    where = run_quickstart(replace(QuickstartConfig(out=str(tmp_path / "qs")), **SMOKE), stream=out)
-    assert "SMALL-SCALE DEMONSTRATION" in out.getvalue()
-    assert where["table2 (markdown)"].is_file()
-    jobs = sorted(p.parent.name for p in (tmp_path / "qs" / "eval").glob("*/records.csv"))
-    assert len(jobs) == 10 and "prism_none_more_constrained_seed0" in jobs
-    assert len(list((tmp_path / "qs" / "eval").glob("*/videos/episode_0.gif"))) == 10

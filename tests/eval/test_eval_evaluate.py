@@ -149,3 +149,14 @@ def test_another_checkpoint_never_overwrites_a_job(checkpoints, tmp_path):
     (job / "summary.json").unlink()  # records without a summary: of an unknown job
     with pytest.raises(FileExistsError, match="results of an unknown job"):
         evaluate(_cfg(variant="height", checkpoint=str(other)), job)
+
+
+def test_progress_bars_show_episodes_and_video_steps(tmp_path, capfd):
+    render = {"every": 5, "width": 48, "height": 48, "legend_height": 0, "dpi": 16, "tensorboard": False}
+    evaluate(_cfg(variant="goal", render=True, render_options=render), tmp_path, progress=True)
+    out, err = capfd.readouterr()
+    assert "goal seed=0 less_crowded: 100%" in err and "4/4" in err and "episode" in err  # the episodes bar
+    assert "goal seed=0 less_crowded video 0" in err and "step" in err  # the video's bar
+    assert "[prism-eval] goal seed=0 less_crowded: 4 episodes" in out
+    evaluate(_cfg(variant="goal"), tmp_path / "quiet")
+    assert capfd.readouterr().err == ""

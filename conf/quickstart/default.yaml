@@ -1,0 +1,33 @@
+# prism-rl quickstart (schema: prism_rl.eval.quickstart.QuickstartConfig; every field documented there).
+#   prism-rl quickstart                              # part 1 (shipped checkpoints) + part 2 (wiring demo)
+#   prism-rl quickstart --smoke                      # conf/quickstart/smoke.yaml over this file
+#   prism-rl quickstart shipped.episodes=100 demo.enabled=false
+# Budgets chosen so the whole run takes <= 10 min on the 2-core development machine (README, "Measured figures").
+out: outputs/quickstart
+progress_seconds: 5.0       # a terminal line at least this often while a stage runs
+
+shipped:                    # part 1: Table 2 from the trained checkpoints in docs/results/checkpoints/
+  enabled: true
+  checkpoints: docs/results/checkpoints   # <variant>_seed<seed>.pt (relative: to the repository root)
+  encoder: encoder.pt       # read by the prism checkpoints (relative: to `checkpoints`)
+  variants: [height, prism]
+  seeds: [0, 1, 2]          # training seeds: the intervals are across them
+  episodes: 20              # fixed scenarios per setting, the same for every policy and seed (docs/results: 500)
+  num_envs: 10              # envs per evaluation job
+  render_seed: 0            # this seed's jobs also write a video per policy and setting
+  ci_method: t              # t: Student-t across the seeds | hierarchical: bootstrap
+  bootstrap: 2000
+
+demo:                       # part 2: the pipeline from scratch; budgets check the wiring, nothing is learned
+  enabled: true
+  seed: 0
+  dataset_samples: 1000     # phase-1 targets (paper: 1e5)
+  encoder_epochs: 1
+  encoder_d_model: 32
+  policy_frames: 4096       # PPO frames per policy: 4 updates (docs/results: 2e6; paper: 2e8)
+  policy_envs: 16
+  policy_rollout: 64
+  eval_episodes: 2          # per setting (untrained policies mostly run to the 50 s timeout)
+  eval_envs: 2
+  render: false             # the videos come from part 1
+  bootstrap: 200

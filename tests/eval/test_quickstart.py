@@ -1,0 +1,121 @@
+"""``prism-rl quickstart``: config twin and validation, stage commands, progress relay, and (slow) the
+whole run with the smoke budgets."""
+
+from __future__ import annotations
+
+import io
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+
+from prism_rl.eval.quickstart import (QuickstartConfig, Stage, demo_stages, load_config, run_quickstart, run_stage,
+                                      shipped_stages)
+
+
+def test_yaml_mirrors_the_dataclass_defaults():
+    assert asdict(load_config()) == asdict(QuickstartConfig())
+
+
+def test_smoke_budget_and_overrides():
+    cfg = load_config("smoke", ["demo.policy_frames=512", "shipped.seeds=[1]"])
+    assert cfg.demo.policy_frames == 512 and cfg.shipped.seeds == [1] and cfg.demo.dataset_samples == 300
+
+
+@pytest.mark.parametrize("budget, overrides, message", [
+    ("default", ["shipped.episodes=0"], "shipped.episodes=0 must be an int >= 1"),
+    ("default", ["shipped.variants=[height,random]"], "shipped.variants=['height', 'random']: a non-empty list of height, prism, oracle"),
+    ("default", ["demo.policy_frames=abc"], "demo.policy_frames='abc' must be an int >= 1"),
+    ("default", ["shipped.ci_method=z"], "shipped.ci_method='z' unknown; allowed: hierarchical, t"),
+    ("default", ["demo.frames=1"], "demo: unknown field(s) ['frames']"),
+    ("default", ["shipped.enabled=false", "demo.enabled=false"], "both false: nothing to run"),
+    ("default", ["progress_seconds=0"], "progress_seconds=0 must be a number > 0"),
+    ("huge", [], "budget='huge' unknown; allowed: default, smoke"),
+    ("default", ["demo.seed"], "override 'demo.seed' must be key=value"),
+])
+def test_bad_config_names_the_field(budget, overrides, message):
+    with pytest.raises(ValueError) as err:
+        load_config(budget, overrides)
+    assert message in str(err.value)
+
+
+def test_missing_shipped_checkpoints_are_refused_before_any_work(tmp_path):
+    cfg = load_config("smoke", [f"out={tmp_path / 'qs'}", f"shipped.checkpoints={tmp_path / 'none'}"])
+    with pytest.raises(ValueError, match=r"shipped checkpoints missing: .*height_seed0\.pt"):
+        run_quickstart(cfg, stream=io.StringIO())
+    assert not (tmp_path / "qs").exists()
+
+
+def test_stage_commands(tmp_path):
+    cfg = load_config("default", [f"out={tmp_path}"])
+    shipped = shipped_stages(cfg)
+    assert [s.name for s in shipped] == [
+        "shipped height, seed 0, 5 settings + videos", "shipped height, seeds 1, 2, 5 settings",
+        "shipped prism, seed 0, 5 settings + videos", "shipped prism, seeds 1, 2, 5 settings", "shipped report (Table 2)"]
+    first, prism = shipped[0].argv, shipped[2].argv
+    assert "render=true" in first and "seed=0" in first and "episodes=20" in first
+    assert "env=train,less_crowded,more_crowded,less_constrained,more_constrained" in first
+    template = [a for a in first if a.startswith("checkpoint_template=")][0]
+    assert template.endswith("docs/results/checkpoints/${variant}_seed${seed}.pt")
+    assert not any(a.startswith("encoder_checkpoint=") for a in first)
+    assert any(a.startswith("encoder_checkpoint=") and a.endswith("docs/results/checkpoints/encoder.pt") for a in prism)
+    assert "seed=1,2" in shipped[1].argv and "render=true" not in shipped[1].argv
+    assert shipped[-1].argv[-4:] == ["--ci-method", "t", "--bootstrap", "2000"]
+    demo = demo_stages(cfg)
+    assert [s.argv[2] for s in demo] == ["prism_rl.train.encoder", "prism_rl.train.ppo", "prism_rl.eval.cli",
+                                        "prism_rl.eval.report"]
+    assert f"total_frames={cfg.demo.policy_frames}" in demo[1].argv
+    assert all(str(s.log).startswith(str(tmp_path / "logs")) for s in shipped + demo)
+
+
+CHILD = """
+import sys, time
+from tqdm import tqdm
+print("[HYDRA] Launching 1 jobs locally", flush=True)
+for _ in tqdm(range(6), desc="frames", file=sys.stderr):
+    time.sleep(0.1)
+print("[prism-eval] job done", flush=True)
+print("noise that is only logged", flush=True)
+time.sleep(0.6)
+"""
+
+
+def test_run_stage_relays_bars_milestones_and_heartbeats(tmp_path):
+    stream = io.StringIO()
+    stage = Stage("child", [sys.executable, "-c", CHILD], tmp_path / "logs" / "child.log")
+    run_stage(stage, label="1/1", stream=stream, every=0.15, cwd=tmp_path)
+    shown = stream.getvalue()
+    assert "[quickstart 1/1] [HYDRA] Launching 1 jobs locally" in shown
+    assert "[quickstart 1/1] [prism-eval] job done" in shown
+    assert "frames:" in shown and "/6 [" in shown  # at least one tqdm status line
+    assert "[quickstart 1/1] running, " in shown  # the heartbeat while the child is silent
+    assert "[quickstart 1/1] done in" in shown.splitlines()[-1]
+    assert "noise" not in shown
+    log = stage.log.read_text()
+    assert log.startswith(sys.executable) and "noise that is only logged" in log and "6/6" in log
+
+
+def test_run_stage_failure_names_the_stage_and_shows_the_log_tail(tmp_path):
+    stage = Stage("broken", [sys.executable, "-c", "import sys; print('the cause'); sys.exit(3)"], tmp_path / "b.log")
+    with pytest.raises(RuntimeError, match=r"(?s)stage 'broken' failed \(exit 3\).*b\.log.*the cause"):
+        run_stage(stage, label="1/1", stream=io.StringIO(), every=1.0, cwd=tmp_path)
+
+
+@pytest.mark.slow
+def test_quickstart_smoke(tmp_path):
+    """Both parts with the smoke budgets (a few minutes here): the shipped table comes first and says
+    where its checkpoints come from; the demo is labelled as a wiring demo and not printed as a table."""
+    out = io.StringIO()
+    where = run_quickstart(load_config("smoke", [f"out={tmp_path / 'qs'}"]), stream=out)
+    text = out.getvalue()
+    shipped_at = text.index("TABLE 2 FROM THE SHIPPED TRAINED CHECKPOINTS")
+    assert "2,000,896 PPO frames each" in text and "training seeds 0, 1" in text
+    assert text.index("| more_constrained | HEIGHT") > shipped_at
+    assert text.index("WIRING DEMO, 256 PPO frames per policy, NOT A RESULT") > shipped_at
+    assert text.count("| Environment | Method") == 1  # only the shipped table is printed
+    root = Path(tmp_path / "qs")
+    assert len(list((root / "shipped").glob("*/records.csv"))) == 20  # 2 policies x 2 seeds x 5 settings
+    assert len(list((root / "shipped").glob("*/videos/episode_0.gif"))) == 10  # seed 0 only
+    assert len(list((root / "demo" / "eval").glob("*/records.csv"))) == 10
+    assert where["shipped Table 2"].is_file() and where["demo table (wiring demo, not a result)"].is_file()
