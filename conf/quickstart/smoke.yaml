@@ -12,6 +12,7 @@ demo:
   policy_frames: 256
   policy_envs: 4
   policy_rollout: 32
+  train_eval_episodes: 2
   eval_episodes: 2
   eval_envs: 2
   render: false             # the shipped part already renders (videos of untrained policies run to the 50 s timeout)

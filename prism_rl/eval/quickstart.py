@@ -35,6 +35,7 @@ import json
 import os
 import queue
 import re
+import shutil
 import subprocess
 import sys
 import threading
@@ -45,7 +46,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from prism_rl import CONF_DIR
-from prism_rl.eval.config import CHECKPOINT_VARIANTS, CI_METHODS, check, from_mapping
+from prism_rl.eval.config import CHECKPOINT_VARIANTS, CI_METHODS, check
+from prism_rl.validation import Checker, from_mapping
 
 __all__ = ["ShippedConfig", "DemoConfig", "QuickstartConfig", "load_config", "Stage", "shipped_stages",
            "demo_stages", "run_stage", "run_quickstart", "main"]
@@ -57,10 +59,6 @@ def _settings() -> list[str]:
     from prism_rl.sim import SETTINGS
 
     return list(SETTINGS)
-
-
-def _is_int(v, low: int) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= low
 
 
 @dataclass
@@ -85,8 +83,8 @@ class ShippedConfig:
     enabled: bool = True
     checkpoints: str = "docs/results/checkpoints"
     encoder: str = "encoder.pt"
-    variants: list = field(default_factory=lambda: ["height", "prism"])
-    seeds: list = field(default_factory=lambda: [0, 1, 2])
+    variants: tuple[str, ...] = ("height", "prism")
+    seeds: tuple[int, ...] = (0, 1, 2)
     episodes: int = 20
     num_envs: int = 10
     render_seed: int = 0
@@ -94,18 +92,20 @@ class ShippedConfig:
     bootstrap: int = 2000
 
     def __post_init__(self) -> None:
-        check(isinstance(self.enabled, bool), f"shipped.enabled={self.enabled!r} must be true or false")
-        check(isinstance(self.variants, (list, tuple)) and len(self.variants) >= 1
-              and all(v in CHECKPOINT_VARIANTS for v in self.variants),
-              f"shipped.variants={self.variants!r}: a non-empty list of {', '.join(CHECKPOINT_VARIANTS)}")
-        check(isinstance(self.seeds, (list, tuple)) and len(self.seeds) >= 1 and all(_is_int(s, 0) for s in self.seeds),
-              f"shipped.seeds={self.seeds!r} must be a non-empty list of ints >= 0")
-        for name in ("episodes", "num_envs", "bootstrap"):
-            v = getattr(self, name)
-            check(_is_int(v, 2 if name == "bootstrap" else 1), f"shipped.{name}={v!r} must be an int >= "
-                  f"{2 if name == 'bootstrap' else 1}")
-        check(_is_int(self.render_seed, 0), f"shipped.render_seed={self.render_seed!r} must be an int >= 0")
-        check(self.ci_method in CI_METHODS, f"shipped.ci_method={self.ci_method!r} unknown; allowed: {', '.join(CI_METHODS)}")
+        self.validate()
+
+    def validate(self, prefix: str = "shipped.") -> None:
+        c = Checker(self, prefix).types()
+        c.require(len(self.variants) >= 1 and all(v in CHECKPOINT_VARIANTS for v in self.variants), "variants",
+                  f"must be a non-empty list of {', '.join(CHECKPOINT_VARIANTS)}")
+        c.require(len(self.seeds) >= 1 and all(s >= 0 for s in self.seeds), "seeds",
+                  "must be a non-empty list of integers >= 0")
+        c.at_least("episodes", 1)
+        c.at_least("num_envs", 1)
+        c.at_least("bootstrap", 2)
+        c.nonnegative("render_seed")
+        c.one_of("ci_method", CI_METHODS)
+        c.done()
 
     def checkpoint_dir(self) -> Path:
         path = Path(self.checkpoints)
@@ -136,6 +136,8 @@ class DemoConfig:
         encoder_epochs, encoder_d_model: phase-1 epochs and encoder width (the default config: 10, 64).
         policy_frames: PPO frames per policy (docs/results: 2e6, the paper: 2e8).
         policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update.
+        train_eval_episodes: held-out episodes of the trainer's evaluation at the end of training
+            (``eval.episodes``; the default config: 32).
         eval_episodes: evaluation episodes per setting; ``eval_envs``: envs per evaluation job.
         render: a video per policy and setting.
         bootstrap: replicates of the report's intervals.
@@ -149,20 +151,23 @@ class DemoConfig:
     policy_frames: int = 4096
     policy_envs: int = 16
     policy_rollout: int = 64
+    train_eval_episodes: int = 4
     eval_episodes: int = 2
     eval_envs: int = 2
     render: bool = False
     bootstrap: int = 200
 
     def __post_init__(self) -> None:
-        check(isinstance(self.enabled, bool), f"demo.enabled={self.enabled!r} must be true or false")
-        check(isinstance(self.render, bool), f"demo.render={self.render!r} must be true or false")
-        check(_is_int(self.seed, 0), f"demo.seed={self.seed!r} must be an int >= 0")
+        self.validate()
+
+    def validate(self, prefix: str = "demo.") -> None:
+        c = Checker(self, prefix).types()
+        c.nonnegative("seed")
         for name in ("dataset_samples", "encoder_epochs", "encoder_d_model", "policy_frames", "policy_envs",
-                     "policy_rollout", "eval_episodes", "eval_envs"):
-            v = getattr(self, name)
-            check(_is_int(v, 1), f"demo.{name}={v!r} must be an int >= 1")
-        check(_is_int(self.bootstrap, 2), f"demo.bootstrap={self.bootstrap!r} must be an int >= 2")
+                     "policy_rollout", "train_eval_episodes", "eval_episodes", "eval_envs"):
+            c.at_least(name, 1)
+        c.at_least("bootstrap", 2)
+        c.done()
 
 
 @dataclass
@@ -182,14 +187,17 @@ class QuickstartConfig:
     demo: DemoConfig = field(default_factory=DemoConfig)
 
     def __post_init__(self) -> None:
-        if isinstance(self.shipped, Mapping):
-            self.shipped = from_mapping(ShippedConfig, self.shipped, "shipped")
-        if isinstance(self.demo, Mapping):
-            self.demo = from_mapping(DemoConfig, self.demo, "demo")
-        check(isinstance(self.out, str) and self.out != "", f"out={self.out!r} must be a non-empty path")
-        check(isinstance(self.progress_seconds, (int, float)) and not isinstance(self.progress_seconds, bool)
-              and self.progress_seconds > 0, f"progress_seconds={self.progress_seconds!r} must be a number > 0")
-        check(self.shipped.enabled or self.demo.enabled, "shipped.enabled and demo.enabled are both false: nothing to run")
+        for name, klass in (("shipped", ShippedConfig), ("demo", DemoConfig)):
+            value = getattr(self, name)
+            if not isinstance(value, klass):
+                check(isinstance(value, Mapping), f"{name}={value!r} must be a mapping of {klass.__name__} fields")
+                setattr(self, name, from_mapping(klass, value, name + "."))
+        c = Checker(self).types(skip=("shipped", "demo"))
+        c.require(self.out.strip() != "", "out", "must be a non-empty path")
+        c.positive("progress_seconds")
+        if not (self.shipped.enabled or self.demo.enabled):
+            c.fail("demo.enabled", "and shipped.enabled=False: nothing to run", False)
+        c.done()
 
 
 def load_config(budget: str = "default", overrides: Sequence[str] = ()) -> QuickstartConfig:
@@ -267,7 +275,8 @@ def demo_stages(cfg: QuickstartConfig) -> list[Stage]:
         Stage("demo policies (height, prism)", [
             py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"seed={dc.seed}",
             f"total_frames={dc.policy_frames}", f"ppo.num_envs={dc.policy_envs}", f"ppo.rollout_steps={dc.policy_rollout}",
-            f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}", f"hydra.sweep.dir={policy_dir}"],
+            f"eval.episodes={dc.train_eval_episodes}", f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}",
+            f"hydra.sweep.dir={policy_dir}"],
             logs / "demo_2_policies.log"),
         Stage("demo evaluation (5 settings)", _eval_argv("height,prism", [dc.seed], [
             f"episodes={dc.eval_episodes}", f"num_envs={dc.eval_envs}", f"train_dir={policy_dir}",
@@ -383,13 +392,42 @@ def shipped_provenance(cfg: QuickstartConfig) -> str:
     return "\n".join(lines)
 
 
+#: the file that marks a directory as a quickstart's own output root
+MARKER = ".prism-quickstart"
+
+
+def _prepare_out(cfg: QuickstartConfig, stream: TextIO) -> Path:
+    """Create ``cfg.out``, or clear the parts about to rerun in a previous quickstart's output root.
+
+    Each part starts afresh (no stale job of an earlier budget mixes into a table, no finished run
+    blocks a new one), so its folder (``shipped/``, ``demo/``) and its logs are replaced; that is
+    only done where :data:`MARKER` shows the quickstart made the directory.
+
+    Raises:
+        FileExistsError: ``cfg.out`` exists, is not empty and was not made by the quickstart.
+    """
+    out = Path(cfg.out).resolve()
+    if out.exists() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise FileExistsError(f"out={cfg.out!r}: {out} exists, holds files and was not made by prism-rl quickstart "
+                              f"(no {MARKER}); choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("output root of prism-rl quickstart: its shipped/, demo/ and logs/ are replaced on a rerun\n")
+    for part, enabled in (("shipped", cfg.shipped.enabled), ("demo", cfg.demo.enabled)):
+        old = out / part
+        if enabled and old.exists():
+            print(f"[quickstart] replacing the previous run's {old}", file=stream, flush=True)
+            shutil.rmtree(old)
+            for log in (out / "logs").glob(f"{part}_*.log"):
+                log.unlink()
+    return out
+
+
 def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dict[str, Path]:
     """Run part 1 (printing its Table 2) and part 2, stopping at the first failed stage with its
     command and log; return where the artefacts are."""
     if cfg.shipped.enabled:
         cfg.shipped.check_files()
-    out = Path(cfg.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    out = _prepare_out(cfg, stream)
     t0 = time.monotonic()
     shipped = shipped_stages(cfg) if cfg.shipped.enabled else []
     demo = demo_stages(cfg) if cfg.demo.enabled else []

@@ -20,17 +20,20 @@ def test_yaml_mirrors_the_dataclass_defaults():
 
 def test_smoke_budget_and_overrides():
     cfg = load_config("smoke", ["demo.policy_frames=512", "shipped.seeds=[1]"])
-    assert cfg.demo.policy_frames == 512 and cfg.shipped.seeds == [1] and cfg.demo.dataset_samples == 300
+    assert cfg.demo.policy_frames == 512 and cfg.shipped.seeds == (1,) and cfg.demo.dataset_samples == 300
 
 
 @pytest.mark.parametrize("budget, overrides, message", [
-    ("default", ["shipped.episodes=0"], "shipped.episodes=0 must be an int >= 1"),
-    ("default", ["shipped.variants=[height,random]"], "shipped.variants=['height', 'random']: a non-empty list of height, prism, oracle"),
-    ("default", ["demo.policy_frames=abc"], "demo.policy_frames='abc' must be an int >= 1"),
+    ("default", ["shipped.episodes=0"], "shipped.episodes=0 must be an integer >= 1"),
+    ("default", ["shipped.variants=[height,random]"],
+     "shipped.variants=('height', 'random') must be a non-empty list of height, prism, oracle"),
+    ("default", ["shipped.seeds=[0,-1]"], "shipped.seeds=(0, -1) must be a non-empty list of integers >= 0"),
+    ("default", ["demo.policy_frames=abc"], "demo.policy_frames='abc' must be an integer"),
     ("default", ["shipped.ci_method=z"], "shipped.ci_method='z' unknown; allowed: hierarchical, t"),
     ("default", ["demo.frames=1"], "demo: unknown field(s) ['frames']"),
-    ("default", ["shipped.enabled=false", "demo.enabled=false"], "both false: nothing to run"),
-    ("default", ["progress_seconds=0"], "progress_seconds=0 must be a number > 0"),
+    ("default", ["shipped.enabled=false", "demo.enabled=false"],
+     "demo.enabled=False and shipped.enabled=False: nothing to run"),
+    ("default", ["progress_seconds=0"], "progress_seconds=0.0 must be > 0"),
     ("huge", [], "budget='huge' unknown; allowed: default, smoke"),
     ("default", ["demo.seed"], "override 'demo.seed' must be key=value"),
 ])
@@ -45,6 +48,23 @@ def test_missing_shipped_checkpoints_are_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match=r"shipped checkpoints missing: .*height_seed0\.pt"):
         run_quickstart(cfg, stream=io.StringIO())
     assert not (tmp_path / "qs").exists()
+
+
+def test_out_is_refused_unless_empty_or_the_quickstarts_own(tmp_path):
+    from prism_rl.eval.quickstart import MARKER, _prepare_out
+
+    mine = tmp_path / "mine.txt"
+    mine.write_text("a user's file")
+    cfg = load_config("default", [f"out={tmp_path}"])
+    with pytest.raises(FileExistsError, match="was not made by prism-rl quickstart"):
+        _prepare_out(cfg, io.StringIO())
+    assert mine.read_text() == "a user's file"
+    root = tmp_path / "qs"
+    (root / "demo" / "eval").mkdir(parents=True)
+    (root / "shipped").mkdir()
+    (root / MARKER).write_text("")
+    _prepare_out(load_config("default", [f"out={root}", "shipped.enabled=false"]), io.StringIO())
+    assert (root / "shipped").is_dir() and not (root / "demo").exists()  # only the part about to rerun
 
 
 def test_stage_commands(tmp_path):
