@@ -12,8 +12,8 @@ shipped:                    # part 1: Table 2 from the trained checkpoints in do
   encoder: encoder.pt       # read by the prism checkpoints (relative: to `checkpoints`)
   variants: [height, prism]
   seeds: [0, 1, 2]          # training seeds: the intervals are across them
-  episodes: 20              # fixed scenarios per setting, the same for every policy and seed (docs/results: 500)
-  num_envs: 10              # envs per evaluation job
+  episodes: 16              # fixed scenarios per setting, the same for every policy and seed (docs/results: 500)
+  num_envs: 8               # envs per evaluation job
   render_seed: 0            # this seed's jobs also write a video per policy and setting
   ci_method: t              # t: Student-t across the seeds | hierarchical: bootstrap
   bootstrap: 2000
@@ -28,6 +28,7 @@ demo:                       # part 2: the pipeline from scratch; budgets check t
   policy_envs: 16
   policy_rollout: 64
   train_eval_episodes: 4    # the trainer's held-out evaluation at the end (default config: 32)
+  eval_settings: [train]    # part 1 covers all five settings
   eval_episodes: 2          # per setting (untrained policies mostly run to the 50 s timeout)
   eval_envs: 2
   render: false             # the videos come from part 1

@@ -16,7 +16,7 @@ policies trained from scratch -> evaluation -> report, each stage the project's 
 
     python -m prism_rl.train.encoder objective=full data.build_if_missing=true ...   (prism-train-encoder)
     python -m prism_rl.train.ppo -m policy=height,prism encoder.checkpoint=...    (prism-train)
-    python -m prism_rl.eval.cli -m variant=height,prism env=<5 settings> ...          (prism-eval)
+    python -m prism_rl.eval.cli -m variant=height,prism env=train ...                 (prism-eval)
     python -m prism_rl.eval.report <out>/demo/eval --runs <out>/demo/policy          (prism-report)
 
 Its policies are trained far too briefly to learn, so its table is only written to a file, labelled
@@ -85,8 +85,8 @@ class ShippedConfig:
     encoder: str = "encoder.pt"
     variants: tuple[str, ...] = ("height", "prism")
     seeds: tuple[int, ...] = (0, 1, 2)
-    episodes: int = 20
-    num_envs: int = 10
+    episodes: int = 16
+    num_envs: int = 8
     render_seed: int = 0
     ci_method: str = "t"
     bootstrap: int = 2000
@@ -138,6 +138,7 @@ class DemoConfig:
         policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update.
         train_eval_episodes: held-out episodes of the trainer's evaluation at the end of training
             (``eval.episodes``; the default config: 32).
+        eval_settings: the settings the demo's policies are evaluated in (part 1 covers all five).
         eval_episodes: evaluation episodes per setting; ``eval_envs``: envs per evaluation job.
         render: a video per policy and setting.
         bootstrap: replicates of the report's intervals.
@@ -152,6 +153,7 @@ class DemoConfig:
     policy_envs: int = 16
     policy_rollout: int = 64
     train_eval_episodes: int = 4
+    eval_settings: tuple[str, ...] = ("train",)
     eval_episodes: int = 2
     eval_envs: int = 2
     render: bool = False
@@ -167,6 +169,8 @@ class DemoConfig:
                      "policy_rollout", "train_eval_episodes", "eval_episodes", "eval_envs"):
             c.at_least(name, 1)
         c.at_least("bootstrap", 2)
+        c.require(len(self.eval_settings) >= 1 and set(self.eval_settings) <= set(_settings()), "eval_settings",
+                  f"must be a non-empty list of {', '.join(_settings())}")
         c.done()
 
 
@@ -230,9 +234,9 @@ class Stage:
     log: Path
 
 
-def _eval_argv(variants: str, seeds: Sequence[int], common: Sequence[str]) -> list[str]:
+def _eval_argv(variants: str, seeds: Sequence[int], settings: Sequence[str], common: Sequence[str]) -> list[str]:
     return [sys.executable, "-m", "prism_rl.eval.cli", "-m", f"variant={variants}",
-            "seed=" + ",".join(str(s) for s in seeds), "env=" + ",".join(_settings()), *common]
+            "seed=" + ",".join(str(s) for s in seeds), "env=" + ",".join(settings), *common]
 
 
 def shipped_stages(cfg: QuickstartConfig) -> list[Stage]:
@@ -250,11 +254,11 @@ def shipped_stages(cfg: QuickstartConfig) -> list[Stage]:
         others = [s for s in sc.seeds if s != sc.render_seed]
         if with_video:
             stages.append(Stage(f"shipped {variant}, seed {sc.render_seed}, 5 settings + videos",
-                                _eval_argv(variant, with_video, [*common, "render=true"]),
+                                _eval_argv(variant, with_video, _settings(), [*common, "render=true"]),
                                 logs / f"shipped_{variant}_videos.log"))
         if others:
             stages.append(Stage(f"shipped {variant}, seeds {', '.join(map(str, others))}, 5 settings",
-                                _eval_argv(variant, others, common), logs / f"shipped_{variant}.log"))
+                                _eval_argv(variant, others, _settings(), common), logs / f"shipped_{variant}.log"))
     stages.append(Stage("shipped report (Table 2)", [
         sys.executable, "-m", "prism_rl.eval.report", str(out / "shipped"), "--no-curves",
         "--ci-method", sc.ci_method, "--bootstrap", str(sc.bootstrap)], logs / "shipped_report.log"))
@@ -278,7 +282,7 @@ def demo_stages(cfg: QuickstartConfig) -> list[Stage]:
             f"eval.episodes={dc.train_eval_episodes}", f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}",
             f"hydra.sweep.dir={policy_dir}"],
             logs / "demo_2_policies.log"),
-        Stage("demo evaluation (5 settings)", _eval_argv("height,prism", [dc.seed], [
+        Stage(f"demo evaluation ({', '.join(dc.eval_settings)})", _eval_argv("height,prism", [dc.seed], dc.eval_settings, [
             f"episodes={dc.eval_episodes}", f"num_envs={dc.eval_envs}", f"train_dir={policy_dir}",
             f"render={str(dc.render).lower()}", f"outputs={demo}", "sweep_name=eval"]), logs / "demo_3_eval.log"),
         Stage("demo report", [py, "-m", "prism_rl.eval.report", str(demo / "eval"), "--runs", str(policy_dir),
@@ -450,7 +454,7 @@ def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dic
                   "demo policies": out / "demo" / "policy"}
         print(f"\n[quickstart] WIRING DEMO, {dc.policy_frames:,} PPO frames per policy, NOT A RESULT: every stage "
               f"ran from scratch (dataset {dc.dataset_samples:,} samples, encoder {dc.encoder_epochs} epochs, "
-              f"{dc.eval_episodes} episodes per setting). Policies this short have not learned, so their table "
+              f"{dc.eval_episodes} episodes in {', '.join(dc.eval_settings)}). Policies this short have not learned, so their table "
               "is not printed as a comparison; the trained result is the shipped Table 2 above "
               "(docs/results/ for 500 episodes per seed).", file=stream)
     print(f"\n[quickstart] finished in {time.monotonic() - t0:.0f} s; files:", file=stream)

@@ -75,28 +75,25 @@ class _State:
 
 
 class _Composer:
-    """One reused matplotlib figure: the arena axes (camera image and overlays) over a colour-bar strip."""
+    """The overlays drawn by one reused, transparent matplotlib figure and blended over the camera
+    image with numpy (cheaper than drawing the image through matplotlib every frame); the colour-bar
+    strip is drawn once and stacked below."""
 
     def __init__(self, cfg: RenderConfig, half_extent: float):
         import matplotlib
 
         matplotlib.use("Agg", force=False)
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.colorbar import ColorbarBase
-        from matplotlib.colors import ListedColormap, Normalize
         from matplotlib.figure import Figure
 
         self.cfg = cfg
-        total = cfg.height + cfg.legend_height
-        self.fig = Figure(figsize=(cfg.width / cfg.dpi, total / cfg.dpi), dpi=cfg.dpi)
-        self.fig.patch.set_facecolor("white")
+        self.fig = Figure(figsize=(cfg.width / cfg.dpi, cfg.height / cfg.dpi), dpi=cfg.dpi)
+        self.fig.patch.set_alpha(0.0)
         self.canvas = FigureCanvasAgg(self.fig)
-        strip = cfg.legend_height / total
-        self.ax = self.fig.add_axes((0.0, strip, 1.0, 1.0 - strip))
+        self.ax = self.fig.add_axes((0.0, 0.0, 1.0, 1.0))
         self.ax.set_axis_off()
+        self.ax.patch.set_alpha(0.0)
         h = half_extent
-        self.extent = (-h, h, -h, h)
-        self.image = None
         self.arrows: list = []
         (self.line,) = self.ax.plot([], [], color=_ROBOT_COLOUR, linewidth=2.0)
         (self.robot,) = self.ax.plot([], [], "o", color=_ROBOT_COLOUR, markeredgecolor="black", markersize=6)
@@ -108,17 +105,30 @@ class _Composer:
                                    fontsize=14, fontweight="bold", color="white", visible=False)
         self.ax.set_xlim(-h, h)
         self.ax.set_ylim(-h, h)
-        if cfg.legend_height > 0:
-            cax = self.fig.add_axes((0.3, 0.55 * strip, 0.4, 0.3 * strip))
-            cmap = ListedColormap([stiffness_colour(mu)[:3] for mu in np.linspace(0.0, 1.0, 256)])
-            bar = ColorbarBase(cax, cmap=cmap, norm=Normalize(0.0, 1.0), orientation="horizontal")
-            bar.set_ticks([])
-            bar.outline.set_linewidth(0.5)
-            y = 0.7 * strip
-            self.fig.text(0.28, y, "mu 0 aggressive", ha="right", va="center", fontsize=6)
-            self.fig.text(0.72, y, "1 cautious", ha="left", va="center", fontsize=6)
-            self.fig.text(0.5, 0.2 * strip, "human velocity: black arrows; robot heading: green arrow", ha="center",
-                          va="center", fontsize=5)
+        self.legend = self._legend() if cfg.legend_height > 0 else None
+
+    def _legend(self) -> np.ndarray:
+        """``[legend_height, width, 3]``: the mu colour bar and what the arrows mean, on white."""
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.colorbar import ColorbarBase
+        from matplotlib.colors import ListedColormap, Normalize
+        from matplotlib.figure import Figure
+
+        cfg = self.cfg
+        fig = Figure(figsize=(cfg.width / cfg.dpi, cfg.legend_height / cfg.dpi), dpi=cfg.dpi)
+        fig.patch.set_facecolor("white")
+        canvas = FigureCanvasAgg(fig)
+        cax = fig.add_axes((0.3, 0.55, 0.4, 0.3))
+        cmap = ListedColormap([stiffness_colour(mu)[:3] for mu in np.linspace(0.0, 1.0, 256)])
+        bar = ColorbarBase(cax, cmap=cmap, norm=Normalize(0.0, 1.0), orientation="horizontal")
+        bar.set_ticks([])
+        bar.outline.set_linewidth(0.5)
+        fig.text(0.28, 0.7, "mu 0 aggressive", ha="right", va="center", fontsize=6)
+        fig.text(0.72, 0.7, "1 cautious", ha="left", va="center", fontsize=6)
+        fig.text(0.5, 0.2, "human velocity: black arrows; robot heading: green arrow", ha="center", va="center",
+                 fontsize=5)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def _arrows(self, x, y, u, v, colour: str) -> None:
         if len(x):
@@ -126,11 +136,8 @@ class _Composer:
                                               width=0.008, headwidth=3.5, headlength=4, minlength=0.0, zorder=3))
 
     def compose(self, camera: np.ndarray, state: _State) -> np.ndarray:
+        """``[height + legend_height, width, 3]`` uint8: ``camera`` ``[height, width, 3]`` with the overlays."""
         cfg = self.cfg
-        if self.image is None:
-            self.image = self.ax.imshow(camera, extent=self.extent, origin="upper", interpolation="nearest")
-        else:
-            self.image.set_data(camera)
         for arrow in self.arrows:
             arrow.remove()
         self.arrows = []
@@ -151,7 +158,10 @@ class _Composer:
             self.banner.set_bbox({"facecolor": colour, "alpha": 0.85, "pad": 4, "edgecolor": "black"})
         self.banner.set_visible(state.outcome is not None)
         self.canvas.draw()
-        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        overlay = np.asarray(self.canvas.buffer_rgba()).astype(np.float32)  # straight (not premultiplied) alpha
+        alpha = overlay[..., 3:] / 255.0
+        frame = (camera.astype(np.float32) * (1.0 - alpha) + overlay[..., :3] * alpha + 0.5).astype(np.uint8)
+        return frame if self.legend is None else np.concatenate([frame, self.legend], axis=0)
 
 
 @torch.no_grad()

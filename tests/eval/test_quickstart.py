@@ -74,7 +74,7 @@ def test_stage_commands(tmp_path):
         "shipped height, seed 0, 5 settings + videos", "shipped height, seeds 1, 2, 5 settings",
         "shipped prism, seed 0, 5 settings + videos", "shipped prism, seeds 1, 2, 5 settings", "shipped report (Table 2)"]
     first, prism = shipped[0].argv, shipped[2].argv
-    assert "render=true" in first and "seed=0" in first and "episodes=20" in first
+    assert "render=true" in first and "seed=0" in first and "episodes=16" in first
     assert "env=train,less_crowded,more_crowded,less_constrained,more_constrained" in first
     template = [a for a in first if a.startswith("checkpoint_template=")][0]
     assert template.endswith("docs/results/checkpoints/${variant}_seed${seed}.pt")
@@ -85,7 +85,7 @@ def test_stage_commands(tmp_path):
     demo = demo_stages(cfg)
     assert [s.argv[2] for s in demo] == ["prism_rl.train.encoder", "prism_rl.train.ppo", "prism_rl.eval.cli",
                                         "prism_rl.eval.report"]
-    assert f"total_frames={cfg.demo.policy_frames}" in demo[1].argv
+    assert f"total_frames={cfg.demo.policy_frames}" in demo[1].argv and "env=train" in demo[2].argv
     assert all(str(s.log).startswith(str(tmp_path / "logs")) for s in shipped + demo)
 
 
@@ -137,5 +137,5 @@ def test_quickstart_smoke(tmp_path):
     root = Path(tmp_path / "qs")
     assert len(list((root / "shipped").glob("*/records.csv"))) == 20  # 2 policies x 2 seeds x 5 settings
     assert len(list((root / "shipped").glob("*/videos/episode_0.gif"))) == 10  # seed 0 only
-    assert len(list((root / "demo" / "eval").glob("*/records.csv"))) == 10
+    assert len(list((root / "demo" / "eval").glob("*/records.csv"))) == 2  # height and prism in train
     assert where["shipped Table 2"].is_file() and where["demo table (wiring demo, not a result)"].is_file()
