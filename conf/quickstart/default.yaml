@@ -5,6 +5,7 @@
 # Budgets chosen so the whole run takes <= 10 min on the 2-core development machine (README, "Measured figures").
 out: outputs/quickstart
 progress_seconds: 5.0       # a terminal line at least this often while a stage runs
+workers: 2                  # part 1's evaluation stages side by side (one process each)
 
 shipped:                    # part 1: Table 2 from the trained checkpoints in docs/results/checkpoints/
   enabled: true

@@ -9,7 +9,10 @@ paper's reports.
 - :mod:`prism_rl.eval.evaluate`: one ``prism-eval`` job (entry point :mod:`prism_rl.eval.cli`);
 - :mod:`prism_rl.eval.report`: ``prism-report`` (Table 2, learning curves); :mod:`prism_rl.eval.table1`:
   ``prism-encoder-report`` (Table 1 and the t-SNE figure of phase 1); :mod:`prism_rl.eval.publish`;
-- :mod:`prism_rl.eval.render`: top-down episode GIFs, also into TensorBoard.
+- :mod:`prism_rl.eval.render`: top-down episode GIFs (heading, velocities, mu colour bar, outcome),
+  also into TensorBoard;
+- :mod:`prism_rl.eval.quickstart`: ``prism-rl quickstart`` (shipped checkpoints' Table 2, then a
+  from-scratch wiring demo).
 """
 
 from prism_rl.eval.config import EvaluateConfig, ReportConfig

@@ -182,11 +182,14 @@ class QuickstartConfig:
         out: root directory of every artefact (``shipped/``, ``demo/``, ``logs/``).
         progress_seconds: the terminal gets a progress line at least this often while a stage runs
             (also the stages' tqdm update interval).
+        workers: part 1's evaluation stages running side by side (one process each; 2 uses both
+            cores of a 2-core machine); part 2's stages depend on each other and run in turn.
         shipped, demo: the two parts, see their classes.
     """
 
     out: str = "outputs/quickstart"
     progress_seconds: float = 5.0
+    workers: int = 2
     shipped: ShippedConfig = field(default_factory=ShippedConfig)
     demo: DemoConfig = field(default_factory=DemoConfig)
 
@@ -199,6 +202,7 @@ class QuickstartConfig:
         c = Checker(self).types(skip=("shipped", "demo"))
         c.require(self.out.strip() != "", "out", "must be a non-empty path")
         c.positive("progress_seconds")
+        c.at_least("workers", 1)
         if not (self.shipped.enabled or self.demo.enabled):
             c.fail("demo.enabled", "and shipped.enabled=False: nothing to run", False)
         c.done()
@@ -396,6 +400,26 @@ def shipped_provenance(cfg: QuickstartConfig) -> str:
     return "\n".join(lines)
 
 
+def _run_stages(stages: Sequence[Stage], labels: Sequence[str], stream: TextIO, every: float, workers: int) -> None:
+    """:func:`run_stage` each stage, up to ``workers`` at once (in order); the first failure is raised
+    once every started stage has ended."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(k: int) -> None:
+        print(f"[quickstart {labels[k]}] {stages[k].name} ... (log: {stages[k].log})", file=stream, flush=True)
+        run_stage(stages[k], label=labels[k], stream=stream, every=every)
+
+    if workers == 1:
+        for k in range(len(stages)):
+            one(k)
+        return
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(one, k) for k in range(len(stages))]
+    errors = [f.exception() for f in futures if f.exception() is not None]
+    if errors:
+        raise errors[0]
+
+
 #: the file that marks a directory as a quickstart's own output root
 MARKER = ".prism-quickstart"
 
@@ -435,17 +459,17 @@ def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dic
     t0 = time.monotonic()
     shipped = shipped_stages(cfg) if cfg.shipped.enabled else []
     demo = demo_stages(cfg) if cfg.demo.enabled else []
-    total = len(shipped) + len(demo)
+    labels = [f"{k + 1}/{len(shipped) + len(demo)}" for k in range(len(shipped) + len(demo))]
     where: dict[str, Path] = {}
-    for k, stage in enumerate(shipped + demo):
-        label = f"{k + 1}/{total}"
-        print(f"[quickstart {label}] {stage.name} ... (log: {stage.log})", file=stream, flush=True)
-        run_stage(stage, label=label, stream=stream, every=cfg.progress_seconds)
-        if shipped and stage is shipped[-1]:
-            table = out / "shipped" / "report" / "table2.md"
-            print("\n" + shipped_provenance(cfg) + "\n", file=stream)
-            print(table.read_text(), file=stream, flush=True)
-            where |= {"shipped Table 2": table, "shipped videos": out / "shipped"}
+    if shipped:
+        # the evaluation stages are independent (separate job directories): side by side; the report after them
+        _run_stages(shipped[:-1], labels, stream, cfg.progress_seconds, cfg.workers)
+        _run_stages(shipped[-1:], labels[len(shipped) - 1:], stream, cfg.progress_seconds, 1)
+        table = out / "shipped" / "report" / "table2.md"
+        print("\n" + shipped_provenance(cfg) + "\n", file=stream)
+        print(table.read_text(), file=stream, flush=True)
+        where |= {"shipped Table 2": table, "shipped videos": out / "shipped"}
+    _run_stages(demo, labels[len(shipped):], stream, cfg.progress_seconds, 1)  # each stage needs the one before
     if cfg.demo.enabled:
         dc = cfg.demo
         where |= {"demo table (wiring demo, not a result)": out / "demo" / "eval" / "report" / "table2.md",

@@ -122,6 +122,19 @@ def test_run_stage_failure_names_the_stage_and_shows_the_log_tail(tmp_path):
         run_stage(stage, label="1/1", stream=io.StringIO(), every=1.0, cwd=tmp_path)
 
 
+def test_stages_side_by_side_all_run_and_the_failure_is_raised(tmp_path):
+    from prism_rl.eval.quickstart import _run_stages
+
+    ok = [Stage(f"ok{k}", [sys.executable, "-c", f"open({str(tmp_path / f'done{k}')!r}, 'w').write('x')"],
+                tmp_path / f"ok{k}.log") for k in range(3)]
+    bad = Stage("bad", [sys.executable, "-c", "import sys; sys.exit(4)"], tmp_path / "bad.log")
+    stream = io.StringIO()
+    with pytest.raises(RuntimeError, match=r"stage 'bad' failed \(exit 4\)"):
+        _run_stages([bad, *ok], ["1/4", "2/4", "3/4", "4/4"], stream, 1.0, 2)
+    assert all((tmp_path / f"done{k}").is_file() for k in range(3))  # the others still ran to the end
+    assert stream.getvalue().count("done in") == 3
+
+
 @pytest.mark.slow
 def test_quickstart_smoke(tmp_path):
     """Both parts with the smoke budgets (a few minutes here): the shipped table comes first and says
