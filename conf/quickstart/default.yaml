@@ -18,6 +18,7 @@ shipped:                    # part 1: Table 2 from the trained checkpoints in do
   render_seed: 0            # this seed's jobs also write a video per policy and setting
   ci_method: t              # t: Student-t across the seeds | hierarchical: bootstrap
   bootstrap: 2000
+  reference: docs/results/t_interval/table2.csv   # printed beside this run's success rates (null: not)
 
 demo:                       # part 2: the pipeline from scratch; budgets check the wiring, nothing is learned
   enabled: true

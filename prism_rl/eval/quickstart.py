@@ -78,6 +78,9 @@ class ShippedConfig:
         ci_method: ``t`` (Student-t across the training seeds, docs/results' choice for claims) or
             ``hierarchical`` (bootstrap).
         bootstrap: replicates for the intervals that bootstrap.
+        reference: the published Table 2 of the same checkpoints (``table2.csv`` of ``prism-report``;
+            relative: to the repository root) whose success rates are printed beside this run's, so
+            the few episodes here are read against 500 per seed; null, empty or missing: not printed.
     """
 
     enabled: bool = True
@@ -90,6 +93,7 @@ class ShippedConfig:
     render_seed: int = 0
     ci_method: str = "t"
     bootstrap: int = 2000
+    reference: str | None = "docs/results/t_interval/table2.csv"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -109,6 +113,12 @@ class ShippedConfig:
 
     def checkpoint_dir(self) -> Path:
         path = Path(self.checkpoints)
+        return path if path.is_absolute() else REPO_ROOT / path
+
+    def reference_path(self) -> Path | None:
+        if not self.reference:
+            return None
+        path = Path(self.reference)
         return path if path.is_absolute() else REPO_ROOT / path
 
     def encoder_path(self) -> Path:
@@ -400,6 +410,39 @@ def shipped_provenance(cfg: QuickstartConfig) -> str:
     return "\n".join(lines)
 
 
+def success_comparison(cfg: QuickstartConfig) -> str | None:
+    """This run's success rates beside the reference table's (``shipped.reference``), per setting:
+    ``height``, ``prism`` and the paired difference with its interval. None without a reference."""
+    import csv
+
+    ref = cfg.shipped.reference_path()
+    here = Path(cfg.out).resolve() / "shipped" / "report" / "table2.csv"
+    if ref is None or not ref.is_file() or not here.is_file():
+        return None
+
+    def cells(path: Path) -> dict[tuple[str, str], dict[str, str]]:
+        with open(path, newline="") as f:
+            return {(row["setting"], row["method"]): row for row in csv.DictReader(f)}
+
+    def fmt(row: dict[str, str] | None, interval: bool) -> str:
+        if row is None:
+            return "-"
+        text = f"{float(row['success']):+.2f}" if interval else f"{float(row['success']):.2f}"
+        if interval:
+            text += f" [{float(row['success_low']):+.2f}, {float(row['success_high']):+.2f}]"
+        return f"{text} ({row['seeds']} x {row['episodes']})"
+
+    mine, theirs = cells(here), cells(ref)
+    lines = [f"Success here vs {_shown(ref)} (the same checkpoints on more scenarios):", "",
+             "| setting | HEIGHT here | HEIGHT there | PRISM here | PRISM there | Δ PRISM − HEIGHT here | there |",
+             "|---|---|---|---|---|---|---|"]
+    for setting in dict.fromkeys(key[0] for key in mine):
+        lines.append(f"| {setting} | " + " | ".join(
+            fmt(table.get((setting, method)), method == "prism - height")
+            for method in ("height", "prism", "prism - height") for table in (mine, theirs)) + " |")
+    return "\n".join(lines)
+
+
 def _run_stages(stages: Sequence[Stage], labels: Sequence[str], stream: TextIO, every: float, workers: int) -> None:
     """:func:`run_stage` each stage, up to ``workers`` at once (in order); the first failure is raised
     once every started stage has ended."""
@@ -468,6 +511,9 @@ def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dic
         table = out / "shipped" / "report" / "table2.md"
         print("\n" + shipped_provenance(cfg) + "\n", file=stream)
         print(table.read_text(), file=stream, flush=True)
+        comparison = success_comparison(cfg)
+        if comparison:
+            print(comparison + "\n", file=stream, flush=True)
         where |= {"shipped Table 2": table, "shipped videos": out / "shipped"}
     _run_stages(demo, labels[len(shipped):], stream, cfg.progress_seconds, 1)  # each stage needs the one before
     if cfg.demo.enabled:

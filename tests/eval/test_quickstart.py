@@ -67,6 +67,27 @@ def test_out_is_refused_unless_empty_or_the_quickstarts_own(tmp_path):
     assert (root / "shipped").is_dir() and not (root / "demo").exists()  # only the part about to rerun
 
 
+def _table_csv(path, rows):
+    header = "setting,kind,method,label,seeds,episodes,ci_method,success,success_low,success_high"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join([header] + [f"{st},x,{m},L,{n},{e},t,{v},{lo},{hi}" for st, m, n, e, v, lo, hi in rows]) + "\n")
+
+
+def test_success_comparison_reads_both_tables(tmp_path):
+    from prism_rl.eval.quickstart import success_comparison
+
+    _table_csv(tmp_path / "qs" / "shipped" / "report" / "table2.csv", [
+        ("train", "height", 3, 16, 0.5, 0.4, 0.6), ("train", "prism", 3, 16, 0.75, 0.6, 0.9),
+        ("train", "prism - height", 3, 16, 0.25, -0.1, 0.6)])
+    _table_csv(tmp_path / "ref.csv", [
+        ("train", "height", 3, 500, 0.8, 0.7, 0.9), ("train", "prism - height", 3, 500, -0.01, -0.07, 0.06)])
+    cfg = load_config("default", [f"out={tmp_path / 'qs'}", f"shipped.reference={tmp_path / 'ref.csv'}"])
+    text = success_comparison(cfg)
+    assert ("| train | 0.50 (3 x 16) | 0.80 (3 x 500) | 0.75 (3 x 16) | - | +0.25 [-0.10, +0.60] (3 x 16) | "
+            "-0.01 [-0.07, +0.06] (3 x 500) |") in text
+    assert success_comparison(load_config("default", [f"out={tmp_path / 'qs'}", "shipped.reference="])) is None
+
+
 def test_stage_commands(tmp_path):
     cfg = load_config("default", [f"out={tmp_path}"])
     shipped = shipped_stages(cfg)
@@ -147,6 +168,7 @@ def test_quickstart_smoke(tmp_path):
     assert text.index("| more_constrained | HEIGHT") > shipped_at
     assert text.index("WIRING DEMO, 256 PPO frames per policy, NOT A RESULT") > shipped_at
     assert text.count("| Environment | Method") == 1  # only the shipped table is printed
+    assert "Success here vs docs/results/t_interval/table2.csv" in text
     root = Path(tmp_path / "qs")
     assert len(list((root / "shipped").glob("*/records.csv"))) == 20  # 2 policies x 2 seeds x 5 settings
     assert len(list((root / "shipped").glob("*/videos/episode_0.gif"))) == 10  # seed 0 only
