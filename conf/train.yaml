@@ -20,9 +20,14 @@ log_every: 1            # updates between TensorBoard scalars
 episode_window: 200     # recent episodes behind the success / collision / timeout rates
 progress: true          # tqdm bar: frames, frames/s, recent success rate
 logger: tensorboard     # tensorboard | none
-collector: sync         # sync: collect then optimise (deterministic) | async: a worker process collects the
-                        # next batch while this one optimises (~2x frames/s on 2 free cores, not bitwise
-                        # deterministic, batches one policy update behind)
+collector: sync         # sync: collect then optimise (deterministic) | async: worker processes collect the
+                        # next batches while this one optimises (~2x frames/s on 2 free cores, not bitwise
+                        # deterministic, batches up to collector_workers updates behind) | multi: workers
+                        # share the envs, collect each batch together (on-policy) | ray: as multi, on Ray
+collector_workers: 1    # worker processes (async: num_envs envs each; multi / ray: num_envs / workers each)
+collector_oversubscribe: false  # allow more busy local processes than CPU cores (refused otherwise)
+ray_address: null       # collector=ray: null = local Ray on 127.0.0.1 | auto = this node's cluster | ray://head:10001
+ray_worker_cpus: 1      # CPUs Ray reserves per worker actor
 torch_threads: 1        # torch.set_num_threads (0: torch default); 1 wins on a small shared CPU, where
                         # two OpenMP threads spin-wait on each other while the simulator holds a core
 

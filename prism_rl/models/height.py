@@ -62,6 +62,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Sequence
 
 import torch
+import torch.nn.functional as F
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import Bounded, Categorical as CategoricalSpec, TensorSpec
@@ -371,29 +372,50 @@ class HeightEmbedding(nn.Module):
                 extra = (extra[0][..., :k], *extra[1:])
 
         r = self.robot_embed(self.robot_node(robot, robot_velocity))  # [*B, Er]
-
-        rows = self.human_rows(humans, valid, extra)  # [*B, K, F]
-        h = self.human_embed(rows).reshape(-1, k, c.human_embed_dim)  # [M, K, Eh]
-        valid_flat = valid.reshape(-1, k)
-        any_valid = valid_flat.any(-1, keepdim=True)
-        # an env without visible humans: unmask its (zeroed) rows so the softmax stays finite;
-        # its crowd vector is zeroed below anyway
-        pad = ~valid_flat & any_valid
-        h, _ = self.human_attn(h, h, h, key_padding_mask=pad, need_weights=False)
-        h = self.human_out(h)  # [M, K, Eo]
-        h = torch.where(valid_flat.unsqueeze(-1), h, 0.0)
-
-        q = self.query(r).reshape(-1, 1, c.attn_dim)  # [M, 1, Ea]
-        keys = self.key(h)  # [M, K, Ea]
-        scores = (q * keys).sum(-1) / math.sqrt(c.attn_dim)  # [M, K]
-        scores = scores.masked_fill(~valid_flat, torch.finfo(scores.dtype).min)
-        weights = torch.softmax(scores, -1) * valid_flat  # exact zeros on padding / empty envs
-        crowd = (weights.unsqueeze(-1) * h).sum(-2).reshape(*batch, c.human_out_dim)
-
+        crowd = self._crowd(r, self.human_rows(humans, valid, extra), valid).reshape(*batch, c.human_out_dim)
         scan = (lidar / c.lidar_scale).reshape(-1, 1, lidar.shape[-1])
         lid = self.lidar_out(self.lidar_conv(scan).flatten(1)).reshape(*batch, c.lidar_out_dim)
 
         return torch.cat([self.robot_out(r), self.crowd_out(crowd), lid], -1)
+
+
+    def _crowd(self, r: torch.Tensor, rows: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Human-human self-attention, then robot-human attention: ``r`` ``[*B, Er]``, ``rows``
+        ``[*B, K, F]``, ``valid`` ``[*B, K]`` -> the crowd vector ``[M, Eo]`` (``M`` = prod(B)).
+
+        Row-wise layers (embedding, the attention's projections, ``human_out``, ``key``) run on
+        the valid rows alone, packed: padding rows only ever fed masked keys and discarded outputs,
+        so leaving them out changes no output (the attention itself sees the padded ``[M, K]``
+        layout, padding as zero keys behind the mask).
+        """
+        c = self.config
+        k = rows.shape[-2]
+        valid_flat = valid.reshape(-1, k)
+        m, e, heads = valid_flat.shape[0], c.human_embed_dim, c.human_heads
+        idx = valid_flat.reshape(-1).nonzero().squeeze(-1)  # [V] the valid rows of [M * K]
+
+        def unpack(packed: torch.Tensor) -> torch.Tensor:  # [V, E] -> [M, K, E], zero on padding
+            return packed.new_zeros(m * k, packed.shape[-1]).index_copy(0, idx, packed).view(m, k, -1)
+
+        attn = self.human_attn
+        h = self.human_embed(rows.reshape(m * k, -1).index_select(0, idx))  # [V, Eh]
+        qkv = unpack(F.linear(h, attn.in_proj_weight, attn.in_proj_bias))  # [M, K, 3 Eh]
+        q, key, value = qkv.view(m, k, 3, heads, e // heads).permute(2, 0, 3, 1, 4).unbind(0)  # [M, H, K, d]
+        # an env without visible humans masks nothing (a finite softmax); its output is discarded
+        pad = ~valid_flat & valid_flat.any(-1, keepdim=True)
+        bias = torch.zeros(m, 1, 1, k, dtype=qkv.dtype, device=qkv.device).masked_fill(
+            pad[:, None, None, :], float("-inf"))
+        out = F.scaled_dot_product_attention(q, key, value, attn_mask=bias)  # [M, H, K, d]
+        out = out.transpose(1, 2).reshape(m * k, e).index_select(0, idx)  # [V, Eh]
+        h = self.human_out(F.linear(out, attn.out_proj.weight, attn.out_proj.bias))  # [V, Eo]
+        keys = unpack(self.key(h))  # [M, K, Ea]
+        h = unpack(h)  # [M, K, Eo]
+
+        q = self.query(r).reshape(-1, 1, c.attn_dim)  # [M, 1, Ea]
+        scores = (q * keys).sum(-1) / math.sqrt(c.attn_dim)  # [M, K]
+        scores = scores.masked_fill(~valid_flat, torch.finfo(scores.dtype).min)
+        weights = torch.softmax(scores, -1) * valid_flat  # exact zeros on padding / empty envs
+        return (weights.unsqueeze(-1) * h).sum(-2)
 
 
 def _orthogonal_mlp(mlp: nn.Module, hidden_gain: float, out_gain: float) -> nn.Module:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -41,6 +42,8 @@ def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(prog="python -m prism_rl.bench train", description=bench_throughput.__doc__)
     ap.add_argument("--variants", nargs="+", default=["height", "prism"], choices=list(VARIANTS_ALL))
     ap.add_argument("--collectors", nargs="+", default=["sync", "async"], choices=list(COLLECTORS))
+    ap.add_argument("--workers", nargs="+", type=int, default=[1],
+                    help="collector_workers for async / multi / ray (sync always runs in-process)")
     ap.add_argument("--updates", type=int, default=5, help="measured updates")
     ap.add_argument("--warmup", type=int, default=1, help="updates discarded first")
     ap.add_argument("--encoder", default=None, help="encoder checkpoint for prism (default: untrained)")
@@ -48,10 +51,13 @@ def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--out", default=None, help="write the results as JSON here")
     args = ap.parse_args(argv)
     results = []
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (figures compare only within one "
+          "run on an idle machine)", flush=True)
+    runs = [(c, w) for c in args.collectors for w in (args.workers if c != "sync" else [1])]
     for variant in args.variants:
-        for collector in args.collectors:
-            over = [f"policy={variant}", f"collector={collector}", "logger=none", "progress=false", "eval.every=0",
-                    *args.set]
+        for collector, workers in runs:
+            over = [f"policy={variant}", f"collector={collector}", f"collector_workers={workers}", "logger=none",
+                    "progress=false", "eval.every=0", *args.set]
             if variant == "prism":
                 over.append(f"encoder.checkpoint={args.encoder}" if args.encoder else "encoder.untrained=true")
             cfg = compose_config(over)
@@ -60,17 +66,25 @@ def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
                 train(cfg, run_dir)
                 rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
             rows = rows[args.warmup:]
-            row = {"policy": variant, "collector": collector, "num_envs": cfg.ppo.num_envs,
+            row = {"policy": variant, "collector": collector, "workers": workers, "num_envs": cfg.ppo.num_envs,
                    "frames_per_update": cfg.ppo.frames_per_batch, "epochs": cfg.ppo.epochs,
                    "minibatches": cfg.ppo.minibatches,
                    "fps": float(np.median([r["fps"] for r in rows])),
                    "fps_collect": float(np.median([r["fps_collect"] for r in rows])),
                    "updates": len(rows)}
             results.append(row)
-            print(f"policy={variant:7s} collector={collector:5s} frames/s {row['fps']:7.0f} "
+            print(f"policy={variant:7s} collector={collector:5s} workers={workers} frames/s {row['fps']:7.0f} "
                   f"(collection {row['fps_collect']:7.0f})", flush=True)
+    for row in results:
+        if row["policy"] == "prism":  # the bar: prism >= 90 % of height with the same collector
+            ref = [r for r in results if r["policy"] == "height" and r["collector"] == row["collector"]
+                   and r["workers"] == row["workers"]]
+            if ref:
+                row["prism_over_height"] = row["fps"] / ref[0]["fps"]
+                print(f"prism / height, collector={row['collector']} workers={row['workers']}: "
+                      f"{row['prism_over_height']:6.1%} (bar: >= 90%)")
     out = {"command": "python -m prism_rl.bench train " + " ".join(argv or sys.argv[1:]),
-           "torch_threads": torch.get_num_threads(), "results": results}
+           "torch_threads": torch.get_num_threads(), "load_average": os.getloadavg(), "results": results}
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(out, indent=2) + "\n")

@@ -28,7 +28,7 @@ LR_SCHEDULES = ("linear", "constant")
 LOSS_CRITIC_TYPES = ("l2", "l1", "smooth_l1")
 LOGGERS = ("tensorboard", "none")
 VALUE_ESTIMATES = ("collected", "recompute")
-COLLECTORS = ("sync", "async")
+COLLECTORS = ("sync", "async", "multi", "ray")
 #: ``resume``: false (a fresh run; an existing checkpoint is an error), true (continue; a missing
 #: checkpoint is an error), ``auto`` (continue when there is a checkpoint, else start fresh)
 RESUME_MODES = (False, True, "auto")
@@ -179,10 +179,21 @@ class TrainConfig:
         torch_threads: ``torch.set_num_threads`` for this process (0: leave torch's default). 1 is
             fastest on a small shared CPU: the simulator runs in the same process between network
             calls, and two OpenMP threads spin-wait on each other whenever a core is taken.
-        collector: ``sync`` (collect, then optimise; deterministic given ``seed``) or ``async`` (a
-            worker process collects the next batch while this one optimises: about twice the
-            frames/s when two cores are free; the batch is collected by a policy one update behind,
-            which PPO's stored behaviour log-probs account for; not bitwise deterministic).
+        collector: ``sync`` (collect, then optimise; deterministic given ``seed``), ``async``
+            (worker processes collect the next batches while this one optimises: about twice the
+            frames/s when two cores are free; a batch is collected by a policy up to
+            ``collector_workers`` updates behind, which PPO's stored behaviour log-probs account
+            for), ``multi`` (worker processes share the envs and collect each batch together, then
+            wait for the update: on-policy) or ``ray`` (as ``multi``, on Ray actors: a cluster).
+            Only ``sync`` is bitwise deterministic. See :mod:`prism_rl.train.collectors`.
+        collector_workers: worker processes (``async``: each simulates ``ppo.num_envs`` envs;
+            ``multi`` / ``ray``: they share them, so it must divide ``ppo.num_envs``); 1 for ``sync``.
+        collector_oversubscribe: allow more busy local processes than CPU cores (refused otherwise,
+            before anything is built).
+        ray_address: ``collector=ray``: ``null`` starts a local Ray instance (127.0.0.1, one CPU per
+            worker); ``auto`` joins the Ray cluster this node belongs to; ``ray://<head>:10001`` one
+            through Ray Client.
+        ray_worker_cpus: CPUs Ray reserves for each worker actor.
         env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides (validated
             as a ``SimConfig``).
         policy: the network (:class:`~prism_rl.models.height.HeightConfig`). Its input sizes come from
@@ -206,6 +217,10 @@ class TrainConfig:
     logger: str = "tensorboard"
     torch_threads: int = 1
     collector: str = "sync"
+    collector_workers: int = 1
+    collector_oversubscribe: bool = False
+    ray_address: str | None = None
+    ray_worker_cpus: int = 1
     env: dict = field(default_factory=lambda: {"setting": "train"})
     policy: HeightConfig = field(default_factory=HeightConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -251,6 +266,10 @@ class TrainConfig:
             c.at_least(name, 1)
         c.require(isinstance(self.resume, bool) or self.resume == "auto", "resume", "unknown; allowed: false, true, auto")
         c.one_of("collector", COLLECTORS)
+        c.at_least("collector_workers", 1)
+        c.at_least("ray_worker_cpus", 1)
+        c.require(self.ray_address is None or bool(self.ray_address), "ray_address",
+                  "must be null (a local Ray instance), 'auto' or 'ray://<head>:<port>'")
         c.one_of("logger", LOGGERS)
         c.name("run_name")
         if c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
@@ -266,6 +285,11 @@ class TrainConfig:
                 c.add(err)
         c.done()
         # ---- rules between fields (every field is well typed and in range here)
+        if self.collector == "sync" and self.collector_workers != 1:
+            c.fail("collector_workers", "needs collector=async, multi or ray (collector=sync runs in this process)")
+        if self.collector in ("multi", "ray") and self.ppo.num_envs % self.collector_workers:
+            c.fail("ppo.num_envs", f"must be divisible by collector_workers={self.collector_workers} "
+                   f"(collector={self.collector} splits the envs over the workers)", self.ppo.num_envs)
         if self.eval.seed == self.seed:
             c.fail("eval.seed", f"must differ from seed={self.seed} (evaluation runs on held-out scenario seeds)",
                    self.eval.seed)

@@ -3,8 +3,9 @@
 Reads top to bottom like a CleanRL script, but built from TorchRL parts::
 
     CrowdNavEnv [N]  (+ PRISM transforms for policy=prism)  + InitTracker + GRU primer + RewardSum
-        -> Collector (frames_per_batch = N x rollout_steps, data [N, T], time last; the policy
-           writes action, its log-prob and the value V(s_t) in one pass of the shared trunk)
+        -> collector (frames_per_batch = N x rollout_steps, data [N, T], time last; the policy
+           writes action, its log-prob and the value V(s_t) in one pass of the shared trunk;
+           ``collector=sync | async | multi | ray``: in this process or in worker processes / Ray actors)
         -> GAE with values correct for the recurrent critic (collected V(s_t); the critic runs one
            step on the next observation and GRU state only where a bootstrap value is missing;
            ``ppo.value_estimate=recompute`` uses GAE.for_recurrent instead, same numbers)
@@ -22,7 +23,8 @@ Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
     prism-train -m seed=0,1,2 resume=auto            # continue what exists, start the rest
 
 Programmatic use: :func:`train` (a config mapping and a run directory), :class:`PolicyTrainer`.
-Configs: :mod:`prism_rl.train.config`; env and episodes: :mod:`prism_rl.train.rollout`; checkpoint
+Configs: :mod:`prism_rl.train.config`; env and episodes: :mod:`prism_rl.train.rollout`; collectors:
+:mod:`prism_rl.train.collectors`; checkpoint
 I/O: :mod:`prism_rl.train.checkpoint`; benchmarks: :mod:`prism_rl.train.bench`.
 
 Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt`` (every
@@ -40,7 +42,6 @@ before the checkpoint, the encoder, the envs and the network are all built.
 from __future__ import annotations
 
 import copy
-import functools
 import json
 import math
 import os
@@ -67,6 +68,7 @@ from prism_rl.train.checkpoint import (
     load_policy_checkpoint,
     save_checkpoint,
 )
+from prism_rl.train.collectors import as_env_rows, check_collector, make_collector, push_weights, shutdown
 from prism_rl.train.config import TrainConfig
 from prism_rl.train.rollout import (
     EpisodeWindow,
@@ -74,7 +76,6 @@ from prism_rl.train.rollout import (
     default_env_factory,
     evaluate_policy,
     load_frozen_encoder,
-    worker_env,
 )
 
 __all__ = ["PolicyTrainer", "train", "main", "check_run_dir"]
@@ -148,6 +149,7 @@ class PolicyTrainer:
         from torchrl.objectives.value import GAE
 
         cfg, ppo = self.cfg, self.cfg.ppo
+        check_collector(cfg)  # before anything is built: ray installed, enough CPU cores
         last = check_run_dir(cfg, self.run_dir)
         payload = None if last is None else load_policy_checkpoint(last, cfg.device)
         if cfg.torch_threads:
@@ -171,7 +173,8 @@ class PolicyTrainer:
         self.net = HeightActorCritic(cfg.policy, action_spec).to(self.device)
         self.signature = {**self.net.signature(), "encoder": encoder_signature(self.encoder)}
 
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=ppo.lr, eps=ppo.adam_eps)
+        # fused: one kernel for every parameter (the per-tensor loop was ~2 % of an update on the CPU)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=ppo.lr, eps=ppo.adam_eps, fused=True)
         self.total_updates = max(1, math.ceil(cfg.total_frames / ppo.frames_per_batch))
         end = ppo.lr_final_fraction if ppo.lr_schedule == "linear" else 1.0
         self.scheduler = torch.optim.lr_scheduler.LinearLR(
@@ -181,8 +184,8 @@ class PolicyTrainer:
             self._restore(payload, last)
         self.env_seed = cfg.seed if self.updates == 0 else int(
             np.random.SeedSequence([cfg.seed, self.updates]).generate_state(1)[0])
-        # async: the training env lives in the collector's worker process
-        self.env = None if cfg.collector == "async" else build_env(
+        # async / multi / ray: the training envs live in the collector's workers
+        self.env = None if cfg.collector != "sync" else build_env(
             cfg, ppo.num_envs, self.env_seed, self.net, self.encoder, self.env_factory)
         self.eval_env = None
         if cfg.eval.every > 0:
@@ -381,7 +384,6 @@ class PolicyTrainer:
     # -------------------------------------------------------------------- loop
     def train(self) -> dict[str, Any]:
         """Collect and optimise until ``total_frames``; returns the last metrics."""
-        from torchrl.collectors import Collector
         from tqdm import tqdm
 
         cfg, ppo = self.cfg, self.cfg.ppo
@@ -390,15 +392,8 @@ class PolicyTrainer:
         if remaining <= 0:
             return last_metrics
         batches = math.ceil(remaining / ppo.frames_per_batch)
-        common = dict(frames_per_batch=ppo.frames_per_batch, total_frames=batches * ppo.frames_per_batch,
-                      device=self.device, auto_register_policy_transforms=False)
-        if cfg.collector == "async":
-            env_fn = functools.partial(worker_env, cfg.to_dict(), ppo.num_envs, self.env_seed, self.encoder,
-                                       self.env_factory)
-            collector = Collector(env_fn, self.net.operator, num_collectors=1, sync=False,
-                                  track_policy_version=True, **common)
-        else:
-            collector = Collector(self.env, self.net.operator, **common)
+        collector = make_collector(cfg, self.net.operator, self.env, self.env_seed, self.encoder, self.env_factory,
+                                   batches * ppo.frames_per_batch, self.device)
         bar = tqdm(total=cfg.total_frames, initial=self.frames, disable=not cfg.progress, unit="frames",
                    dynamic_ncols=True, file=sys.stdout)
         start_updates = self.updates
@@ -406,11 +401,11 @@ class PolicyTrainer:
             t0 = time.perf_counter()
             for data in collector:
                 t_collect = time.perf_counter() - t0
+                data = as_env_rows(data, cfg)
                 self.net.train()
                 self.window.add(data)
                 metrics = self._optimise(data)
-                if cfg.collector == "async":
-                    collector.update_policy_weights_()
+                push_weights(collector, cfg, self.net.operator)  # the workers' next rollouts use the new weights
                 self.scheduler_step()
                 t_total = time.perf_counter() - t0
                 frames = data.numel()
@@ -446,7 +441,7 @@ class PolicyTrainer:
             raise
         finally:
             bar.close()
-            collector.shutdown(close_env=cfg.collector == "async")
+            shutdown(collector, cfg)
         return last_metrics
 
     def scheduler_step(self) -> None:

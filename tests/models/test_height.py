@@ -276,3 +276,37 @@ def test_outputs_do_not_depend_on_batch_neighbours(variant):
     alone, alone_v = logits_and_value(net, td[:1])
     torch.testing.assert_close(alone, full[:1], rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(alone_v, full_v[:1], rtol=1e-5, atol=1e-6)
+
+
+def _crowd_reference(emb, r, rows, valid):
+    """The crowd vector through ``nn.MultiheadAttention`` on every padded row (before issue 14)."""
+    m, k = valid.reshape(-1, valid.shape[-1]).shape
+    h = emb.human_embed(rows).reshape(m, k, -1)
+    valid_flat = valid.reshape(m, k)
+    pad = ~valid_flat & valid_flat.any(-1, keepdim=True)
+    h, _ = emb.human_attn(h, h, h, key_padding_mask=pad, need_weights=False)
+    h = torch.where(valid_flat.unsqueeze(-1), emb.human_out(h), 0.0)
+    q = emb.query(r).reshape(m, 1, -1)
+    scores = ((q * emb.key(h)).sum(-1) / math.sqrt(emb.config.attn_dim)).masked_fill(~valid_flat, -3.0e38)
+    return ((torch.softmax(scores, -1) * valid_flat).unsqueeze(-1) * h).sum(-2)
+
+
+def test_packed_crowd_attention_equals_padded_multihead_attention():
+    """The row-wise layers run on valid rows only (packed); the crowd vector and its gradients are
+    those of ``nn.MultiheadAttention`` over the padded rows."""
+    net = build("height")
+    net.train()
+    emb = net.embedding
+    td = make_td(6, visible=(3, 0, 14, 7, 1, 2))
+    valid = td[keys.OBS_HUMAN_MASK]
+    r = emb.robot_embed(emb.robot_node(td[keys.OBS_ROBOT], td[keys.OBS_ROBOT_VELOCITY]))
+    rows = emb.human_rows(td[keys.OBS_HUMANS], valid, ())
+    ours, ref = emb._crowd(r, rows, valid), _crowd_reference(emb, r, rows, valid)
+    torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-6)
+    assert (ours[1] == 0).all()  # no visible human: a zero crowd vector
+    params = list(emb.parameters())
+    grads = [torch.autograd.grad(out.square().sum(), params, allow_unused=True, retain_graph=True)
+             for out in (emb._crowd(r, rows, valid), _crowd_reference(emb, r, rows, valid))]
+    for a, b in zip(*grads):
+        torch.testing.assert_close(torch.zeros(()) if a is None else a, torch.zeros(()) if b is None else b,
+                                   rtol=1e-4, atol=1e-6)

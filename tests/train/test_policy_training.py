@@ -510,17 +510,22 @@ def test_hydra_rejects_unknown_policy_and_negative_lr():
         TrainConfig.from_dict(_compose(["ppo.lr=-1"]))
 
 
-@pytest.mark.slow
-def test_async_collector_trains_with_one_update_lag(tmp_path):
-    """collector=async: a worker process collects while the trainer optimises (spawns a process)."""
-    cfg = tiny_config("prism", total_frames=256, collector="async")
-    trainer = PolicyTrainer(cfg, tmp_path, fake_env_factory)
+def train_and_check(cfg, run_dir, updates, env_factory=fake_env_factory) -> list[dict]:
+    """Train ``cfg``; check the frame and update counts and that the weights moved; the metrics rows."""
+    trainer = PolicyTrainer(cfg, run_dir, env_factory)
     before = weights(trainer.net)
     metrics = trainer.train()
     trainer.close()
-    assert (metrics["frames"], metrics["updates"]) == (256, 4)
+    assert (metrics["frames"], metrics["updates"]) == (cfg.total_frames, updates)
     assert not all(torch.equal(before[k], v) for k, v in weights(trainer.net).items())
-    lags = [json.loads(line)["policy_lag"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    return [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+
+
+@pytest.mark.slow
+def test_async_collector_trains_with_one_update_lag(tmp_path):
+    """collector=async: a worker process collects while the trainer optimises (spawns a process)."""
+    rows = train_and_check(tiny_config("prism", total_frames=256, collector="async"), tmp_path, 4)
+    lags = [row["policy_lag"] for row in rows]
     assert all(0.0 <= lag <= 1.0 for lag in lags), lags
 
 
@@ -604,3 +609,93 @@ def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
         publish(tmp_path / "runs", out)
     with pytest.raises(FileNotFoundError, match="has no checkpoints/final.pt"):
         publish(sweep, out, runs=[tmp_path])
+
+
+# ============================================================================ collectors (issue 14)
+def test_collector_config_is_checked_before_work(tmp_path):
+    from prism_rl.train.collectors import check_collector, local_processes
+
+    with pytest.raises(ValueError, match=r"collector_workers=0 must be an integer >= 1"):
+        tiny_config(collector="multi", collector_workers=0)
+    with pytest.raises(ValueError, match=r"collector_workers=2 needs collector=async, multi or ray"):
+        tiny_config(collector_workers=2)
+    with pytest.raises(ValueError, match=r"ppo.num_envs=4 must be divisible by collector_workers=3 "
+                                         r"\(collector=multi splits the envs over the workers\)"):
+        tiny_config(collector="multi", collector_workers=3)
+    with pytest.raises(ValueError, match=r"collector='cluster' unknown; allowed: sync, async, multi, ray"):
+        tiny_config(collector="cluster")
+    with pytest.raises(ValueError, match=r"ray_worker_cpus=0 must be an integer >= 1"):
+        tiny_config(collector="ray", ray_worker_cpus=0)
+    with pytest.raises(ValueError, match=r"ray_address='' must be null \(a local Ray instance\), 'auto' or"):
+        tiny_config(collector="ray", ray_address="")
+    cores = os.cpu_count()
+    many = tiny_config(collector="multi", collector_workers=cores * 2, ppo={"num_envs": cores * 4})
+    with pytest.raises(ValueError, match=rf"collector=multi with collector_workers={2 * cores} runs {2 * cores} busy "
+                                         rf"processes on this machine's {cores} CPU cores \(os.cpu_count\(\)\); lower "
+                                         r"collector_workers or set collector_oversubscribe=true"):
+        check_collector(many)
+    with pytest.raises(ValueError, match=r"collector=async with collector_workers=\d+ runs \d+ busy processes"):
+        check_collector(tiny_config(collector="async", collector_workers=cores))  # + the learner
+    check_collector(tiny_config(collector="multi", collector_workers=cores * 2, collector_oversubscribe=True,
+                                ppo={"num_envs": cores * 4}))
+    # a cluster's workers run elsewhere; a local Ray instance's run here
+    assert local_processes(tiny_config(collector="ray", collector_workers=4, ray_address="auto")) == 1
+    assert local_processes(tiny_config(collector="ray", collector_workers=4)) == 4
+    assert not any(tmp_path.iterdir())
+
+
+def test_bad_collector_fails_before_any_env_is_built(tmp_path, monkeypatch):
+    import importlib.util
+
+    built = []
+
+    def factory(*args):
+        built.append(args)
+        return fake_env_factory(*args)
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real_find_spec(name, *a))
+    with pytest.raises(ValueError, match=r"collector=ray needs the ray package, which is not installed: "
+                                         r"pip install -e \"\.\[distributed\]\""):
+        PolicyTrainer(tiny_config(collector="ray", collector_workers=2), tmp_path / "ray", factory)
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    with pytest.raises(ValueError, match=r"on this machine's 1 CPU cores"):
+        PolicyTrainer(tiny_config(collector="multi", collector_workers=2), tmp_path / "multi", factory)
+    assert built == [] and not (tmp_path / "ray").exists() and not (tmp_path / "multi").exists()
+
+
+def test_worker_seeds_keep_one_worker_and_differ_across_workers():
+    from prism_rl.train.collectors import worker_seeds
+
+    assert worker_seeds(7, 1) == [7]
+    seeds = worker_seeds(7, 4)
+    assert len(set(seeds)) == 4 and seeds == worker_seeds(7, 4) and seeds != worker_seeds(8, 4)
+
+
+@pytest.mark.slow
+def test_multi_collector_trains_on_every_workers_rollout(tmp_path):
+    """collector=multi: 2 worker processes with 2 envs each; every update holds both ([4, T])."""
+    train_and_check(tiny_config("prism", total_frames=192, collector="multi", collector_workers=2), tmp_path, 3)
+
+
+@pytest.mark.slow
+def test_async_collector_with_two_workers(tmp_path):
+    cfg = tiny_config("height", total_frames=256, collector="async", collector_workers=2,
+                      collector_oversubscribe=True)
+    lags = [row["policy_lag"] for row in train_and_check(cfg, tmp_path, 4)]
+    assert all(0.0 <= lag <= 2.0 for lag in lags), lags
+
+
+@pytest.mark.slow
+def test_ray_collector_trains_on_a_local_ray_instance(tmp_path):
+    """collector=ray: a local Ray instance bound to 127.0.0.1 with 2 worker actors, real envs
+    (skipped without ray: ``pip install -e ".[distributed]"``)."""
+    ray = pytest.importorskip("ray")
+    cfg = TrainConfig.from_dict({
+        "seed": 0, "total_frames": 64, "logger": "none", "progress": False, "collector": "ray",
+        "collector_workers": 2, "env": {"setting": "train"}, "policy": {"variant": "height"},
+        "ppo": {"num_envs": 4, "rollout_steps": 8, "epochs": 1, "minibatches": 2}, "eval": {"every": 0}})
+    try:
+        train_and_check(cfg, tmp_path, 2, env_factory=None)
+    finally:
+        ray.shutdown()
