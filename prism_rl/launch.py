@@ -195,7 +195,11 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if job_name and not any(a.lstrip("+~").startswith("hydra.job.name=") for a in argv):
-        argv.append(f"hydra.job.name={job_name}")
+        # beside the other overrides: argparse reads the overrides as one run of positionals, so an
+        # override appended after `a=1 --cfg job` would be "unrecognized"
+        first_option = next((i for i, a in enumerate(argv) if a.startswith("-")), None)
+        at = len(argv) if first_option in (None, 0) else first_option
+        argv.insert(at, f"hydra.job.name={job_name}")
     preflight(prog, config_name, validate, argv)
 
     @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base=None)
