@@ -192,6 +192,11 @@ TRAIN_CASES = [
     (["device=gpu"], "device='gpu' unknown; allowed: cpu, cuda, cuda:<index>"),
     (["collector=fast"], "collector='fast' unknown; allowed: sync, async"),
     (["torch_threads=-1"], "torch_threads=-1 must be an integer >= 0"),
+    (["collector=multi", "collector_workers=0"], "collector_workers=0 must be an integer >= 1"),
+    (["collector_workers=2"], "collector_workers=2 needs collector=async, multi or ray"),
+    (["collector=multi", "collector_workers=3"], "ppo.num_envs=32 must be divisible by collector_workers=3"),
+    (["collector=multi", "collector_workers=1024", "ppo.num_envs=1024", "ppo.minibatches=4"],
+     "runs 1024 busy processes on this machine's"),
     (["+env.dt=inf"], "env.dt=inf must be finite"),
     (["+env.reward_collision=nan"], "env.reward_collision=nan must be finite"),
     (["+env.time_horizon=[10,2]"], "env.time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious)"),
@@ -221,6 +226,17 @@ def test_prism_train_refuses_before_writing(overrides, message, tmp_path, capsys
     argv = [*overrides, f"hydra.run.dir={tmp_path / 'run'}", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     err = _refused(main, argv, tmp_path, capsys)
     assert "prism-train: error: " in err and message in err
+
+
+def test_prism_train_refuses_collector_ray_without_ray(tmp_path, capsys):
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed")
+    from prism_rl.train.ppo import main
+
+    argv = ["collector=ray", "collector_workers=2", f"hydra.run.dir={tmp_path / 'run'}"]
+    assert "collector=ray needs the ray package, which is not installed" in _refused(main, argv, tmp_path, capsys)
 
 
 def test_prism_train_refuses_an_existing_run_without_resume(tmp_path, capsys):

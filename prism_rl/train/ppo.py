@@ -509,8 +509,10 @@ def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
 
 # ======================================================================================= Hydra
 def _validate(values: Mapping[str, Any], run_dir: Path | None) -> TrainConfig:
-    """The whole ``prism-train`` config, and what ``resume`` finds in the run directory."""
+    """The whole ``prism-train`` config, whether this machine can run its collector, and what
+    ``resume`` finds in the run directory."""
     cfg = TrainConfig.from_dict(values)
+    check_collector(cfg)
     if run_dir is not None:
         check_run_dir(cfg, run_dir)
     return cfg
