@@ -146,21 +146,22 @@ def robot_rollout(cfg: SimConfig, position, heading: float, v0: float, w0: float
     """
     dv, dw = np.asarray(cfg.action_dv), np.asarray(cfg.action_dw)
     c, horizon = actions.shape
-    v = np.clip(float(v0) + np.cumsum(dv[actions // 3], axis=1), -cfg.v_max, cfg.v_max)
-    w = np.clip(float(w0) + np.cumsum(dw[actions % 3], axis=1), -cfg.w_max, cfg.w_max)
-    # clipping is sequential in the env: redo the accumulation where a bound was hit
-    if np.any(np.abs(v) >= cfg.v_max) or np.any(np.abs(w) >= cfg.w_max):
-        v, w = np.empty((c, horizon)), np.empty((c, horizon))
-        vv, ww = np.full(c, float(v0)), np.full(c, float(w0))
-        for t in range(horizon):
-            vv = np.clip(vv + dv[actions[:, t] // 3], -cfg.v_max, cfg.v_max)
-            ww = np.clip(ww + dw[actions[:, t] % 3], -cfg.w_max, cfg.w_max)
-            v[:, t], w[:, t] = vv, ww
+    v, w = np.empty((c, horizon)), np.empty((c, horizon))
+    vv, ww = np.full(c, float(v0)), np.full(c, float(w0))
+    for t in range(horizon):  # clipped step by step, as the env does
+        vv = np.clip(vv + dv[actions[:, t] // 3], -cfg.v_max, cfg.v_max)
+        ww = np.clip(ww + dw[actions[:, t] % 3], -cfg.w_max, cfg.w_max)
+        v[:, t], w[:, t] = vv, ww
     theta = float(heading) + np.cumsum(w, axis=1) * cfg.dt
     velocity = v[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
     end = np.asarray(position, dtype=float) + np.cumsum(velocity * cfg.dt, axis=1)
     start = np.concatenate([np.broadcast_to(np.asarray(position, float), (c, 1, 2)), end[:, :-1]], axis=1)
     return start, velocity, end, v, w, theta
+
+
+def static_boxes(cfg: SimConfig, boxes: np.ndarray) -> np.ndarray:
+    """``[B + 4, 4]``: an episode's furniture ``[B, 4]`` and the arena walls."""
+    return np.concatenate([np.asarray(boxes, float).reshape(-1, 4), wall_boxes(cfg)])
 
 
 # =============================================================================== distance field
@@ -183,8 +184,7 @@ class DistanceField:
         xs = self.origin + np.arange(n) * self.res
         gx, gy = np.meshgrid(xs, xs, indexing="ij")
         cells = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        statics = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), wall_boxes(cfg)])
-        clear = point_box_distance(cells, statics).min(axis=1)
+        clear = point_box_distance(cells, static_boxes(cfg, boxes)).min(axis=1)
         cost = np.where(clear < cfg.robot_radius, blocked,
                         np.where(clear < cfg.robot_radius + clearance, penalty, 1.0))
         rows, cols, weights = [], [], []
@@ -244,7 +244,7 @@ class CrowdPredictor:
         self.blind = np.asarray(blind, dtype=np.int64)
         self.seeing = np.setdiff1d(np.arange(self.h), self.blind)
         self.offsets = np.stack([np.arange(self.tiles) * spacing, np.zeros(self.tiles)], axis=1)
-        statics = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), wall_boxes(cfg)])
+        statics = static_boxes(cfg, boxes)
         self.mu = np.full(self.h, np.nan)
         self.sim = self._make(statics, self.tiles, with_robot=True)
         self.blind_sim = self._make(statics, 1, with_robot=False) if len(self.blind) else None
@@ -373,7 +373,7 @@ def heading_cost(cfg: SimConfig, field: DistanceField, position: np.ndarray, hea
     return np.abs((diff + np.pi) % (2 * np.pi) - np.pi) * cfg.v_max / cfg.w_max
 
 
-def score(cfg: SimConfig, pcfg: PlannerConfig, field: DistanceField, boxes: np.ndarray, goal,
+def score(cfg: SimConfig, pcfg: PlannerConfig, field: DistanceField, statics: np.ndarray, goal,
           position, heading: float, end: np.ndarray, theta: np.ndarray, v: np.ndarray, w: np.ndarray,
           humans: np.ndarray) -> np.ndarray:
     """Discounted sum of the env's reward terms for each candidate, ``[C]``.
@@ -382,11 +382,11 @@ def score(cfg: SimConfig, pcfg: PlannerConfig, field: DistanceField, boxes: np.n
     is the geodesic distance plus :func:`heading_cost`, so turning toward the route is progress.
 
     Args:
+        statics: ``[B + 4, 4]`` furniture and walls (:func:`static_boxes`).
         end: ``[C, H, 2]`` robot positions after each step; ``theta``, ``v``, ``w``: ``[C, H]``.
         humans: ``[C or 1, H, h, 2]`` predicted human positions after each step.
     """
     c, horizon = v.shape
-    statics = np.concatenate([np.asarray(boxes, float).reshape(-1, 4), wall_boxes(cfg)])
     d_obst = point_box_distance(end.reshape(-1, 2), statics).min(axis=1).reshape(c, horizon)
     collision_obstacle = d_obst < cfg.robot_radius
     radii = cfg.human_radius + cfg.robot_radius
@@ -428,7 +428,7 @@ class EnvPlan:
                                    pcfg.field_blocked)
         tiles = len(targets) + 1 if pcfg.prediction == "per_candidate" else 1
         self.predictor = CrowdPredictor(cfg, boxes, num_humans, blind, tiles, pcfg.tile_spacing)
-        self.boxes, self.goal = boxes, np.asarray(goal, float)
+        self.statics, self.goal = static_boxes(cfg, boxes), np.asarray(goal, float)
         self.plan: np.ndarray | None = None  # [H] actions of the best candidate
         self.cursor = 0  # actions of ``plan`` already executed
 
@@ -489,7 +489,7 @@ class MPCPlanner:
                 humans = plan.predictor.predict(pos, hvel, goal, start, vel)
             else:
                 humans = plan.predictor.predict(pos, hvel, goal, start[-1:], vel[-1:])
-        scores = score(cfg, pcfg, plan.field, plan.boxes, plan.goal, world.robot_position[i], world.robot_heading[i],
+        scores = score(cfg, pcfg, plan.field, plan.statics, plan.goal, world.robot_position[i], world.robot_heading[i],
                        end, theta, v, w, humans)
         plan.plan = cands[int(np.argmax(scores))]
         plan.cursor = 0
