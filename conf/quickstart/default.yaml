@@ -2,14 +2,16 @@
 #   prism-rl quickstart                              # part 1 (shipped checkpoints) + part 2 (wiring demo)
 #   prism-rl quickstart --smoke                      # conf/quickstart/smoke.yaml over this file
 #   prism-rl quickstart shipped.episodes=100 demo.enabled=false
+#   prism-rl quickstart --regime paper shipped.enabled=false   # every stage in the paper regime (regime=paper)
 # Budgets chosen so the whole run takes <= 10 min on the 2-core development machine (README, "Measured figures").
+regime: default             # prism_rl.sim.REGIMES (default | paper), passed to every stage as regime=<name>
 out: outputs/quickstart
 progress_seconds: 5.0       # a terminal line at least this often while a stage runs
 workers: 2                  # part 1's evaluation stages side by side (one process each)
 
 shipped:                    # part 1: Table 2 from the trained checkpoints in docs/results/checkpoints/
   enabled: true
-  checkpoints: docs/results/checkpoints   # <variant>_seed<seed>.pt (relative: to the repository root)
+  checkpoints: auto         # <variant>_seed<seed>.pt (relative: to the repository root); auto: docs/results[_<regime>]/checkpoints
   encoder: encoder.pt       # read by the prism checkpoints (relative: to `checkpoints`)
   variants: [height, prism]
   seeds: [0, 1, 2]          # training seeds: the intervals are across them
@@ -18,7 +20,7 @@ shipped:                    # part 1: Table 2 from the trained checkpoints in do
   render_seed: 0            # this seed's jobs also write a video per policy and setting
   ci_method: t              # t: Student-t across the seeds | hierarchical: bootstrap
   bootstrap: 2000
-  reference: docs/results/t_interval/table2.csv   # printed beside this run's success rates (null: not)
+  reference: auto           # printed beside this run's success rates (null: not); auto: docs/results[_<regime>]/t_interval/table2.csv
 
 demo:                       # part 2: the pipeline from scratch; budgets check the wiring, nothing is learned
   enabled: true

@@ -67,7 +67,9 @@ class ShippedConfig:
 
     Attributes:
         enabled: run part 1.
-        checkpoints: folder of ``<variant>_seed<seed>.pt`` (relative paths: to the repository root).
+        checkpoints: folder of ``<variant>_seed<seed>.pt`` (relative paths: to the repository root);
+            ``auto``: the regime's published results, ``docs/results/checkpoints`` in the default
+            regime, ``docs/results_<regime>/checkpoints`` in another.
         encoder: the phase-1 encoder the ``prism`` checkpoints read (relative: to ``checkpoints``).
         variants: policies to evaluate (each needs its checkpoints).
         seeds: training seeds to evaluate (the intervals are across them).
@@ -80,11 +82,12 @@ class ShippedConfig:
         bootstrap: replicates for the intervals that bootstrap.
         reference: the published Table 2 of the same checkpoints (``table2.csv`` of ``prism-report``;
             relative: to the repository root) whose success rates are printed beside this run's, so
-            the few episodes here are read against 500 per seed; null, empty or missing: not printed.
+            the few episodes here are read against 500 per seed; ``auto``: the regime's
+            (``docs/results[_<regime>]/t_interval/table2.csv``); null, empty or missing: not printed.
     """
 
     enabled: bool = True
-    checkpoints: str = "docs/results/checkpoints"
+    checkpoints: str = "auto"
     encoder: str = "encoder.pt"
     variants: tuple[str, ...] = ("height", "prism")
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -93,7 +96,7 @@ class ShippedConfig:
     render_seed: int = 0
     ci_method: str = "t"
     bootstrap: int = 2000
-    reference: str | None = "docs/results/t_interval/table2.csv"
+    reference: str | None = "auto"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -111,11 +114,23 @@ class ShippedConfig:
         c.one_of("ci_method", CI_METHODS)
         c.done()
 
+    def resolve_auto(self, regime: str) -> None:
+        """Replace ``auto`` by ``regime``'s published results (``docs/results[_<regime>]/...``)."""
+        from prism_rl import regime_tag
+
+        results = f"docs/{regime_tag('results', regime)}"
+        if self.checkpoints == "auto":
+            self.checkpoints = f"{results}/checkpoints"
+        if self.reference == "auto":
+            self.reference = f"{results}/t_interval/table2.csv"
+
     def checkpoint_dir(self) -> Path:
+        self.resolve_auto("default")  # a ShippedConfig on its own: the default regime's
         path = Path(self.checkpoints)
         return path if path.is_absolute() else REPO_ROOT / path
 
     def reference_path(self) -> Path | None:
+        self.resolve_auto("default")
         if not self.reference:
             return None
         path = Path(self.reference)
@@ -131,8 +146,9 @@ class ShippedConfig:
                    if not (self.checkpoint_dir() / f"{v}_seed{s}.pt").is_file()]
         if "prism" in self.variants and not self.encoder_path().is_file():
             missing.append(str(self.encoder_path()))
-        check(not missing, f"shipped checkpoints missing: {', '.join(missing)} (they ship in a source checkout's "
-                           "docs/results/checkpoints/; set shipped.checkpoints=<folder> or shipped.enabled=false)")
+        check(not missing, f"shipped checkpoints missing: {', '.join(missing)} (each regime's ship in a source "
+                           "checkout's docs/results[_<regime>]/checkpoints/ once trained; set "
+                           "shipped.checkpoints=<folder> or shipped.enabled=false)")
 
 
 @dataclass
@@ -189,6 +205,9 @@ class QuickstartConfig:
     """Everything ``prism-rl quickstart`` reads (``conf/quickstart/default.yaml``).
 
     Attributes:
+        regime: the simulator regime of every stage (:data:`prism_rl.sim.REGIMES`: ``default`` |
+            ``paper``), passed on as ``regime=<name>`` to dataset, encoder, training, evaluation and
+            report; part 1 reads that regime's published checkpoints (``shipped.checkpoints=auto``).
         out: root directory of every artefact (``shipped/``, ``demo/``, ``logs/``).
         progress_seconds: the terminal gets a progress line at least this often while a stage runs
             (also the stages' tqdm update interval).
@@ -197,6 +216,7 @@ class QuickstartConfig:
         shipped, demo: the two parts, see their classes.
     """
 
+    regime: str = "default"
     out: str = "outputs/quickstart"
     progress_seconds: float = 5.0
     workers: int = 2
@@ -209,13 +229,17 @@ class QuickstartConfig:
             if not isinstance(value, klass):
                 check(isinstance(value, Mapping), f"{name}={value!r} must be a mapping of {klass.__name__} fields")
                 setattr(self, name, from_mapping(klass, value, name + "."))
+        from prism_rl.sim import REGIMES
+
         c = Checker(self).types(skip=("shipped", "demo"))
+        c.one_of("regime", tuple(REGIMES))
         c.require(self.out.strip() != "", "out", "must be a non-empty path")
         c.positive("progress_seconds")
         c.at_least("workers", 1)
         if not (self.shipped.enabled or self.demo.enabled):
             c.fail("demo.enabled", "and shipped.enabled=False: nothing to run", False)
         c.done()
+        self.shipped.resolve_auto(self.regime)
 
 
 def load_config(budget: str = "default", overrides: Sequence[str] = ()) -> QuickstartConfig:
@@ -261,7 +285,7 @@ def shipped_stages(cfg: QuickstartConfig) -> list[Stage]:
     stages = []
     for variant in sc.variants:
         common = [f"checkpoint_template={template}", f"episodes={sc.episodes}", f"num_envs={sc.num_envs}",
-                  f"outputs={out}", "sweep_name=shipped"]
+                  f"outputs={out}", "sweep_name=shipped", f"regime={cfg.regime}"]
         if variant == "prism":
             common.append(f"encoder_checkpoint={sc.encoder_path()}")
         with_video = [s for s in sc.seeds if s == sc.render_seed]
@@ -274,7 +298,7 @@ def shipped_stages(cfg: QuickstartConfig) -> list[Stage]:
             stages.append(Stage(f"shipped {variant}, seeds {', '.join(map(str, others))}, 5 settings",
                                 _eval_argv(variant, others, _settings(), common), logs / f"shipped_{variant}.log"))
     stages.append(Stage("shipped report (Table 2)", [
-        sys.executable, "-m", "prism_rl.eval.report", str(out / "shipped"), "--no-curves",
+        sys.executable, "-m", "prism_rl.eval.report", str(out / "shipped"), "--no-curves", "--regime", cfg.regime,
         "--ci-method", sc.ci_method, "--bootstrap", str(sc.bootstrap)], logs / "shipped_report.log"))
     return stages
 
@@ -286,21 +310,23 @@ def demo_stages(cfg: QuickstartConfig) -> list[Stage]:
     encoder_dir, policy_dir = demo / "encoder", demo / "policy"
     return [
         Stage("demo dataset + encoder", [
-            py, "-m", "prism_rl.train.encoder", "objective=full", f"seed={dc.seed}", f"epochs={dc.encoder_epochs}",
+            py, "-m", "prism_rl.train.encoder", "objective=full", f"regime={cfg.regime}", f"seed={dc.seed}",
+            f"epochs={dc.encoder_epochs}",
             "data.build_if_missing=true", f"data.path={demo / 'datasets' / 'interactions'}",
             f"data.num_samples={dc.dataset_samples}", f"encoder.d_model={dc.encoder_d_model}",
             f"hydra.run.dir={encoder_dir}"], logs / "demo_1_encoder.log"),
         Stage("demo policies (height, prism)", [
-            py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"seed={dc.seed}",
+            py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"regime={cfg.regime}", f"seed={dc.seed}",
             f"total_frames={dc.policy_frames}", f"ppo.num_envs={dc.policy_envs}", f"ppo.rollout_steps={dc.policy_rollout}",
             f"eval.episodes={dc.train_eval_episodes}", f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}",
             f"hydra.sweep.dir={policy_dir}"],
             logs / "demo_2_policies.log"),
         Stage(f"demo evaluation ({', '.join(dc.eval_settings)})", _eval_argv("height,prism", [dc.seed], dc.eval_settings, [
             f"episodes={dc.eval_episodes}", f"num_envs={dc.eval_envs}", f"train_dir={policy_dir}",
-            f"render={str(dc.render).lower()}", f"outputs={demo}", "sweep_name=eval"]), logs / "demo_3_eval.log"),
+            f"render={str(dc.render).lower()}", f"outputs={demo}", "sweep_name=eval", f"regime={cfg.regime}"]),
+            logs / "demo_3_eval.log"),
         Stage("demo report", [py, "-m", "prism_rl.eval.report", str(demo / "eval"), "--runs", str(policy_dir),
-                              "--bootstrap", str(dc.bootstrap)], logs / "demo_4_report.log"),
+                              "--regime", cfg.regime, "--bootstrap", str(dc.bootstrap)], logs / "demo_4_report.log"),
     ]
 
 
@@ -543,8 +569,11 @@ def main(argv: list[str] | None = None) -> None:
                                                      "e.g. shipped.episodes=50 demo.enabled=false")
     parser.add_argument("--out", default=None, help="output root (default: conf/quickstart/default.yaml's out)")
     parser.add_argument("--smoke", action="store_true", help="conf/quickstart/smoke.yaml: tiny budgets, wiring only")
+    parser.add_argument("--regime", default=None, help="every stage in this regime (same as regime=<name>; "
+                                                       "default | paper, prism_rl.sim.REGIMES)")
     args = parser.parse_args(argv)
-    overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
+    overrides = (list(args.overrides) + ([f"out={args.out}"] if args.out else [])
+                 + ([f"regime={args.regime}"] if args.regime else []))
     try:
         cfg = load_config("smoke" if args.smoke else "default", overrides)
     except ValueError as err:

@@ -67,6 +67,17 @@ def collect_runs(paths: list[str | Path]) -> list[dict[str, Any]]:
     return runs
 
 
+def runs_regime(runs: list[dict[str, Any]], expected: str | None = None) -> str:
+    """The one simulator regime the runs' datasets came from (``metrics.json`` ``regime``; runs from
+    before regimes: ``default``); ``ValueError`` when they mix regimes or differ from ``expected``."""
+    found = sorted({str(r.get("regime") or "default") for r in runs})
+    if len(found) > 1:
+        raise ValueError(f"the runs mix regimes {found}: one Table 1 per regime (report each regime's runs apart)")
+    if expected is not None and found[0] != expected:
+        raise ValueError(f"--regime {expected}: the runs were trained in regime {found[0]!r}")
+    return found[0]
+
+
 def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per Table 1 row (:data:`ROW_ORDER`, then any other row names): seeds and mean / sample std
     (``ddof=1``; 0 with one seed) of every :data:`REPORT_COLUMNS` metric on the test split."""
@@ -104,7 +115,8 @@ def read_table_csv(path: str | Path) -> list[dict[str, Any]]:
                 raise ValueError(f"{path}: not a table1.csv (no column(s) {missing})")
             entry: dict[str, Any] = {"row": rec["row"], "label": rec["label"],
                                      "seeds": [int(s) for s in rec["seeds"].split(";") if s],
-                                     "train_minutes": float(rec["train_minutes"])}
+                                     "train_minutes": float(rec["train_minutes"]),
+                                     "regime": rec.get("regime") or "default"}  # tables from before regimes
             for key, _, _ in REPORT_COLUMNS:
                 entry[key] = (float(rec[f"{key}_mean"]), float(rec[f"{key}_std"]))
             entries.append(entry)
@@ -116,7 +128,8 @@ def _fmt(mean_std: tuple[float, float], digits: int = 3) -> str:
     return "n/a" if math.isnan(m) else f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
-def table_markdown(table: list[dict[str, Any]]) -> str:
+def table_markdown(table: list[dict[str, Any]], regime: str | None = None) -> str:
+    """The Markdown table; headed by a line naming the data's ``regime`` when given."""
     head = "| Configuration | seeds | " + " | ".join(t for _, t, _ in REPORT_COLUMNS) + " | paper MAE / rho / ADE |"
     sep = "|---|---|" + "---|" * len(REPORT_COLUMNS) + "---|"
     lines = [head, sep]
@@ -125,19 +138,22 @@ def table_markdown(table: list[dict[str, Any]]) -> str:
         paper_s = " / ".join(f"{v:.3f}" for v in paper) if paper else "-"
         cells = " | ".join(_fmt(e[k]) for k, _, _ in REPORT_COLUMNS)
         lines.append(f"| {e['label']} | {len(e['seeds'])} | {cells} | {paper_s} |")
+    if regime is not None:
+        lines = [f"Regime: {regime} (prism_rl.sim.REGIMES; the phase-1 dataset's simulator). "
+                 "Mean ± std over seeds, test split.", ""] + lines
     return "\n".join(lines) + "\n"
 
 
 def table_csv(table: list[dict[str, Any]]) -> str:
     cols = ["row", "label", "seeds"] + [f"{k}_{s}" for k, _, _ in REPORT_COLUMNS for s in ("mean", "std")]
-    cols += ["paper_mae", "paper_rho", "paper_ade", "train_minutes"]
+    cols += ["paper_mae", "paper_rho", "paper_ade", "train_minutes", "regime"]
     lines = [",".join(cols)]
     for e in table:
         vals = [e["row"], f'"{e["label"]}"', ";".join(map(str, e["seeds"]))]
         for k, _, _ in REPORT_COLUMNS:
             vals += [f"{e[k][0]:.6f}", f"{e[k][1]:.6f}"]
         vals += [f"{v:.3f}" for v in PAPER_TABLE1.get(e["row"], (math.nan,) * 3)]
-        vals.append(f"{e['train_minutes']:.2f}")
+        vals += [f"{e['train_minutes']:.2f}", str(e.get("regime", "default"))]
         lines.append(",".join(vals))
     return "\n".join(lines) + "\n"
 
@@ -212,23 +228,30 @@ def _panels(table: list[dict[str, Any]], runs: list[dict[str, Any]], figure_runs
 def write_report(
     run_paths: list[str | Path], out_dir: str | Path, tsne_seed: int = 0, perplexity: float = 30.0,
     tsne_samples: int = 2000, tensorboard_dir: str | Path | None = None, figure: bool = True,
-    previous: str | Path | None = None, figure_paths: list[str | Path] | None = None,
+    previous: str | Path | None = None, figure_paths: list[str | Path] | None = None, regime: str | None = None,
 ) -> dict[str, Path]:
     """Table 1 (Markdown, CSV, LaTeX; mean ± std over seeds) and the t-SNE figure (PNG, and into
     TensorBoard at ``tensorboard_dir``) from the runs under ``run_paths``; rows of the ``previous``
     ``table1.csv`` that no run has are kept as they are; the panels come from the runs under
-    ``figure_paths`` where those hold the row. Returns the written files."""
+    ``figure_paths`` where those hold the row. The Markdown names the runs' regime; ``regime``
+    requires it (:func:`runs_regime`). Returns the written files."""
     import io
 
     runs = collect_runs(run_paths)
-    table = aggregate(runs)
+    regime = runs_regime(runs, regime)
+    table = [dict(e, regime=regime) for e in aggregate(runs)]
     if previous is not None:
         have = {e["row"] for e in table}
-        table = _ordered(table + [e for e in read_table_csv(previous) if e["row"] not in have])
+        kept = [e for e in read_table_csv(previous) if e["row"] not in have]
+        other = sorted({e["regime"] for e in kept} - {regime})
+        if other:
+            raise ValueError(f"--previous {previous}: its rows are from regime(s) {other}, the runs from {regime!r}: "
+                             "one Table 1 per regime")
+        table = _ordered(table + kept)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = {}
-    for name, text in (("table1.md", table_markdown(table)), ("table1.csv", table_csv(table)), ("table1.tex", table_latex(table))):
+    for name, text in (("table1.md", table_markdown(table, regime)), ("table1.csv", table_csv(table)), ("table1.tex", table_latex(table))):
         atomic_write_bytes(out / name, text.encode())
         written[name] = out / name
     fig = None
@@ -244,7 +267,7 @@ def write_report(
         from torch.utils.tensorboard import SummaryWriter
 
         with SummaryWriter(log_dir=str(tensorboard_dir)) as writer:
-            writer.add_text("table1", table_markdown(table))
+            writer.add_text("table1", table_markdown(table, regime))
             if fig is not None:
                 writer.add_figure("table1/tsne", fig)
     if fig is not None:
@@ -270,11 +293,13 @@ def main(argv: list[str] | None = None) -> None:
                         help="an earlier table1.csv whose rows no run in RUNS has are kept as written")
     parser.add_argument("--figure-runs", nargs="+", default=None,
                         help="run or sweep directories the t-SNE panels come from (rows not there: RUNS)")
+    parser.add_argument("--regime", default=None, help="require the runs' regime (default | paper; default: "
+                                                       "whichever single regime they share)")
     args = parser.parse_args(argv)
     tb_dir = args.tensorboard if args.tensorboard is not None else str(Path(args.runs[0]) / "report_tb")
     written = write_report(args.runs, args.out, tsne_seed=args.tsne_seed, perplexity=args.perplexity,
                            tsne_samples=args.tsne_samples, tensorboard_dir=tb_dir, figure=not args.no_figure,
-                           previous=args.previous, figure_paths=args.figure_runs)
+                           previous=args.previous, figure_paths=args.figure_runs, regime=args.regime)
     print((Path(args.out) / "table1.md").read_text())
     print("wrote " + ", ".join(str(p) for p in written.values()) + f"; TensorBoard: {tb_dir}")
 

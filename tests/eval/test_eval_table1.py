@@ -14,10 +14,11 @@ from prism_rl.eval.table1 import aggregate, collect_runs, read_table_csv, write_
 from prism_rl.train.encoder_config import ObjectiveConfig
 
 
-def _fake_run(root: Path, row: str, seed: int, mae: float, rho: float, ade: float) -> None:
+def _fake_run(root: Path, row: str, seed: int, mae: float, rho: float, ade: float, regime: str | None = None) -> None:
     d = root / f"{row}_seed{seed}"
     d.mkdir(parents=True)
     summary = {"row": row, "label": ObjectiveConfig(name=row).label if row == "full" else row, "seed": seed,
+               **({"regime": regime} if regime else {}),
                "test": {"stiffness_mae": mae, "probe_mae": mae + 0.01, "manifold_rank": rho, "recon_ade": ade},
                "seconds": {"train": 60.0, "total": 120.0}}
     (d / "metrics.json").write_text(json.dumps(summary))
@@ -85,7 +86,7 @@ def test_t4p_row_comes_first_and_previous_rows_are_kept(tmp_path: Path) -> None:
         for key in ("stiffness_mae", "manifold_rank", "recon_ade"):
             assert table[[e["row"] for e in table].index(row)][key] == pytest.approx(before[row][key])
     md = (tmp_path / "docs" / "table1.md").read_text()
-    assert md.splitlines()[2].startswith("| t4p | 3 | n/a |")
+    assert md.splitlines()[4].startswith("| t4p | 3 | n/a |")  # below the regime line and the header
 
     # a panel on other test points is refused
     emb = torch.load(panels / "full_seed0" / "test_embeddings.pt", weights_only=True)
@@ -97,3 +98,26 @@ def test_t4p_row_comes_first_and_previous_rows_are_kept(tmp_path: Path) -> None:
     # a row with no run anywhere cannot have a panel
     with pytest.raises(FileNotFoundError, match="no run of row 'recon_only'"):
         write_report([t4p], tmp_path / "docs3", previous=tmp_path / "docs" / "table1.csv")
+
+
+def test_table_names_its_regime_and_refuses_mixing_regimes(tmp_path: Path) -> None:
+    old = tmp_path / "old"
+    _fake_run(old, "full", 0, 0.20, 0.30, 0.020)  # runs from before regimes: default
+    _fake_run(old, "recon_only", 0, 0.25, 0.01, 0.010)
+    write_report([old], tmp_path / "docs", figure=False)
+    assert (tmp_path / "docs" / "table1.md").read_text().startswith("Regime: default ")
+    assert read_table_csv(tmp_path / "docs" / "table1.csv")[0]["regime"] == "default"
+
+    paper = tmp_path / "paper"
+    _fake_run(paper, "full", 0, 0.20, 0.30, 0.020, regime="paper")
+    _fake_run(paper, "full", 1, 0.20, 0.30, 0.020, regime="paper")
+    with pytest.raises(ValueError, match=r"--previous .*regime\(s\) \['default'\], the runs from 'paper'"):
+        write_report([paper], tmp_path / "docs", figure=False, previous=tmp_path / "docs" / "table1.csv")
+    with pytest.raises(ValueError, match="--regime default: the runs were trained in regime 'paper'"):
+        write_report([paper], tmp_path / "docs_p", figure=False, regime="default")
+    with pytest.raises(ValueError, match=r"the runs mix regimes \['default', 'paper'\]"):
+        write_report([paper, old], tmp_path / "docs_p", figure=False)
+    assert not (tmp_path / "docs_p").exists()
+    write_report([paper], tmp_path / "docs_p", figure=False, regime="paper")
+    assert (tmp_path / "docs_p" / "table1.md").read_text().startswith("Regime: paper ")
+    assert read_table_csv(tmp_path / "docs_p" / "table1.csv")[0]["regime"] == "paper"

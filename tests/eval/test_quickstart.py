@@ -36,6 +36,7 @@ def test_smoke_budget_and_overrides():
     ("default", ["progress_seconds=0"], "progress_seconds=0.0 must be > 0"),
     ("huge", [], "budget='huge' unknown; allowed: default, smoke"),
     ("default", ["demo.seed"], "override 'demo.seed' must be key=value"),
+    ("default", ["regime=crowded"], "regime='crowded' unknown; allowed: default, paper"),
 ])
 def test_bad_config_names_the_field(budget, overrides, message):
     with pytest.raises(ValueError) as err:
@@ -108,6 +109,33 @@ def test_stage_commands(tmp_path):
                                         "prism_rl.eval.report"]
     assert f"total_frames={cfg.demo.policy_frames}" in demo[1].argv and "env=train" in demo[2].argv
     assert all(str(s.log).startswith(str(tmp_path / "logs")) for s in shipped + demo)
+
+
+def test_regime_reaches_every_stage_and_picks_its_published_results(tmp_path):
+    from prism_rl.eval.quickstart import main
+
+    default = load_config("default", [f"out={tmp_path}"])
+    assert default.shipped.checkpoints == "docs/results/checkpoints"
+    assert default.shipped.reference == "docs/results/t_interval/table2.csv"
+    assert all("regime=default" in s.argv for s in shipped_stages(default)[:-1] + demo_stages(default)[:3])
+    cfg = load_config("default", [f"out={tmp_path}", "regime=paper"])
+    assert cfg.shipped.checkpoints == "docs/results_paper/checkpoints"
+    assert cfg.shipped.reference == "docs/results_paper/t_interval/table2.csv"
+    shipped, demo = shipped_stages(cfg), demo_stages(cfg)
+    for stage in shipped[:-1] + demo[:3]:  # evaluation, encoder (dataset), policies, evaluation
+        assert "regime=paper" in stage.argv and "regime=default" not in stage.argv, stage.name
+    for stage in (shipped[-1], demo[-1]):  # the reports require the jobs' regime
+        assert stage.argv[stage.argv.index("--regime") + 1] == "paper"
+    template = [a for a in shipped[0].argv if a.startswith("checkpoint_template=")][0]
+    assert "docs/results_paper/checkpoints/" in template
+    # an explicit folder wins over the regime's
+    mine = load_config("default", [f"out={tmp_path}", "regime=paper", f"shipped.checkpoints={tmp_path}"])
+    assert mine.shipped.checkpoint_dir() == tmp_path
+    # --regime is regime=<name>; the paper regime's checkpoints are not published yet -> refused before any work
+    if not (Path(__file__).resolve().parents[2] / "docs/results_paper/checkpoints/height_seed0.pt").is_file():
+        with pytest.raises(ValueError, match=r"shipped checkpoints missing: .*results_paper/checkpoints/height_seed0"):
+            main(["--regime", "paper", "--out", str(tmp_path / "qs")])
+        assert not (tmp_path / "qs").exists()
 
 
 CHILD = """
