@@ -83,36 +83,27 @@ class PlannerConfig:
     #: distance between the arena copies inside the planner's RVO2 simulator (> arena + neighbour range)
     tile_spacing: float = 30.0
 
-    def validate(self) -> "PlannerConfig":
-        for name in ("horizon", "replan_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"planner.{name}={v!r} must be an int >= 1")
-        if self.replan_every > self.horizon:
-            raise ValueError(f"planner.replan_every={self.replan_every} must be <= planner.horizon={self.horizon}")
+    def validate(self, prefix: str = "planner.") -> "PlannerConfig":
+        """Check every field (:class:`~prism_rl.validation.Checker`); one error names each bad field."""
+        from prism_rl.validation import Checker
+
+        c = Checker(self, prefix).types()
+        c.at_least("horizon", 1)
+        c.at_least("replan_every", 1)
+        if c.ok("horizon", "replan_every"):
+            c.require(self.replan_every <= self.horizon, "replan_every", f"must be <= {prefix}horizon={self.horizon}")
         for name in ("v_targets", "w_targets"):
-            v = tuple(getattr(self, name))
-            if not v or not all(isinstance(x, (int, float)) and np.isfinite(x) for x in v):
-                raise ValueError(f"planner.{name}={v!r} must be a non-empty list of finite numbers")
-            setattr(self, name, tuple(float(x) for x in v))
-        if self.prediction not in PREDICTIONS:
-            raise ValueError(f"planner.prediction={self.prediction!r}; allowed: {', '.join(PREDICTIONS)}")
-        if not 0.0 < self.discount <= 1.0:
-            raise ValueError(f"planner.discount={self.discount!r} must be in (0, 1]")
-        if not 0.0 <= self.nominal_mu <= 1.0:
-            raise ValueError(f"planner.nominal_mu={self.nominal_mu!r} must be in [0, 1]")
-        for name in ("collision_margin", "field_clearance"):
-            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
-                raise ValueError(f"planner.{name}={getattr(self, name)!r} must be a finite number >= 0")
-        if not (np.isfinite(self.grid_resolution) and 0.01 <= self.grid_resolution <= 1.0):
-            raise ValueError(f"planner.grid_resolution={self.grid_resolution!r} must be in [0.01, 1] m")
-        if not (np.isfinite(self.field_penalty) and self.field_penalty >= 1.0):
-            raise ValueError(f"planner.field_penalty={self.field_penalty!r} must be a finite number >= 1")
-        if not (np.isfinite(self.field_blocked) and self.field_blocked >= self.field_penalty):
-            raise ValueError(f"planner.field_blocked={self.field_blocked!r} must be a finite number >= "
-                             f"planner.field_penalty={self.field_penalty}")
-        if not np.isfinite(self.tile_spacing) or self.tile_spacing <= 0:
-            raise ValueError(f"planner.tile_spacing={self.tile_spacing!r} must be > 0")
+            c.require(len(getattr(self, name)) >= 1, name, "must be a non-empty list of finite numbers")
+        c.one_of("prediction", PREDICTIONS)
+        c.in_range("discount", 0.0, 1.0, lo_open=True)
+        c.in_range("nominal_mu", 0.0, 1.0)
+        c.nonnegative("collision_margin", "field_clearance")
+        c.in_range("grid_resolution", 0.01, 1.0)
+        c.at_least("field_penalty", 1.0)
+        c.require(self.field_blocked >= self.field_penalty, "field_blocked",
+                  f"must be >= {prefix}field_penalty={self.field_penalty:g}")
+        c.positive("tile_spacing")
+        c.done()
         return self
 
 

@@ -31,17 +31,9 @@ from tensordict.nn import TensorDictModuleBase
 
 from prism_rl import keys
 from prism_rl.headroom.planner import CROWD_MODELS, MPCPlanner, PlannerConfig
+from prism_rl.validation import Checker, ConfigError, from_mapping, unknown_fields
 
 __all__ = ["HeadroomConfig", "PlannerPolicy", "run_cell", "check_cell_dir", "sim_config"]
-
-
-def _check(cond: bool, message: str) -> None:
-    if not cond:
-        raise ValueError(message)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def sim_config(env: Mapping[str, Any]):
@@ -80,37 +72,35 @@ class HeadroomConfig:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "HeadroomConfig":
+        """From the composed Hydra config: unknown fields refused (top level and ``planner``), then
+        :meth:`validate`."""
         values = dict(values)
         if values.get("crowd_model") is True:  # Hydra's parser reads the bare word `true` as a boolean
             values["crowd_model"] = "true"
-        known = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(values) - set(known))
-        _check(not unknown, f"headroom: unknown field(s) {unknown}; known fields: {', '.join(known)}")
-        planner = dict(values.pop("planner", None) or {})
-        pknown = [f.name for f in dataclasses.fields(PlannerConfig)]
-        punknown = sorted(set(planner) - set(pknown))
-        _check(not punknown, f"planner: unknown field(s) {punknown}; known fields: {', '.join(pknown)}")
-        for name in ("v_targets", "w_targets"):
-            if name in planner and isinstance(planner[name], (list, tuple)):
-                planner[name] = tuple(planner[name])
-        return cls(planner=PlannerConfig(**planner), **values).validate()
+        unknown_fields(cls, values, "headroom")
+        planner = from_mapping(PlannerConfig, values.pop("planner", None), "planner.")
+        return cls(planner=planner, **values).validate()
 
     def validate(self) -> "HeadroomConfig":
-        """Check every field before any work; ``ValueError`` names the field and the allowed values."""
-        _check(self.crowd_model in CROWD_MODELS,
-               f"crowd_model={self.crowd_model!r} is unknown; allowed: {', '.join(CROWD_MODELS)}")
-        for name, lo in (("episodes", 1), ("num_envs", 1), ("num_threads", 1)):
-            v = getattr(self, name)
-            _check(_is_int(v) and v >= lo, f"{name}={v!r} must be an int >= {lo}")
-        _check(_is_int(self.eval_seed) and self.eval_seed >= 0, f"eval_seed={self.eval_seed!r} must be an int >= 0")
-        _check(isinstance(self.env, Mapping) and "setting" in self.env,
-               f"env={self.env!r} must be a mapping with a 'setting' (conf/env/*.yaml)")
-        sim_config(self.env)  # SimConfig validation: names the field and the allowed values
-        self.planner.validate()
+        """Check every field before any work; one :class:`~prism_rl.validation.ConfigError` names each
+        bad field and what is allowed."""
+        c = Checker(self).types(skip=("planner",))
+        c.one_of("crowd_model", CROWD_MODELS)
+        c.at_least("episodes", 1)
+        c.at_least("num_envs", 1)
+        c.at_least("num_threads", 1)
+        c.nonnegative("eval_seed")
+        c.require("setting" in self.env, "env", "must be a mapping with a 'setting' (conf/env/*.yaml)")
+        if c.ok("env"):
+            try:
+                sim_config(self.env)  # SimConfig validation: names the field and the allowed values
+            except ConfigError as err:
+                c.add(err)
+        c.nested("planner")
         if self.crowd_model == "estimated":
-            _check(bool(self.encoder_checkpoint) and Path(self.encoder_checkpoint).is_file(),
-                   f"encoder_checkpoint={self.encoder_checkpoint!r}: crowd_model=estimated needs an existing "
-                   "PRISM encoder checkpoint file")
+            c.require(bool(self.encoder_checkpoint) and Path(self.encoder_checkpoint).is_file(), "encoder_checkpoint",
+                      ": crowd_model=estimated needs an existing PRISM encoder checkpoint file")
+        c.done()
         return self
 
 
@@ -126,7 +116,8 @@ class PlannerPolicy(TensorDictModuleBase):
 
     def __init__(self, base_env, crowd_model: str, planner: PlannerConfig, regress=None):
         super().__init__()
-        _check(crowd_model in CROWD_MODELS, f"crowd_model={crowd_model!r}; allowed: {', '.join(CROWD_MODELS)}")
+        if crowd_model not in CROWD_MODELS:
+            raise ConfigError(f"crowd_model={crowd_model!r} unknown; allowed: {', '.join(CROWD_MODELS)}")
         self.base, self.crowd_model, self.regress = base_env, crowd_model, regress
         self.planner = MPCPlanner(base_env.config, planner)
         self.nominal = planner.nominal_mu
@@ -169,7 +160,9 @@ def _make_env(cfg: HeadroomConfig, scenarios, num_envs: int):
 
     encoder = load_encoder(cfg.encoder_checkpoint)
     inner = getattr(encoder, "encoder", encoder)
-    _check(hasattr(inner, "regress"), f"encoder_checkpoint={cfg.encoder_checkpoint!r} has no regression head")
+    if not hasattr(inner, "regress"):
+        raise ConfigError(f"encoder_checkpoint={cfg.encoder_checkpoint!r}: the encoder has no regression head "
+                          "(crowd_model=estimated reads mu from it; a PRISM encoder trained with the Reg term has one)")
     return TransformedEnv(base, prism_transforms(encoder, **dict(cfg.prism))), base, inner.regress
 
 

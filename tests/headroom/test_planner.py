@@ -96,12 +96,41 @@ def test_true_and_nominal_differ_only_through_mu(mu, differ):
 
 
 def test_bad_planner_config_names_the_field():
-    with pytest.raises(ValueError, match="planner.prediction='psychic'; allowed: per_candidate, shared"):
+    with pytest.raises(ValueError, match="planner.prediction='psychic' unknown; allowed: per_candidate, shared"):
         PlannerConfig(prediction="psychic").validate()
     with pytest.raises(ValueError, match="planner.replan_every=30 must be <= planner.horizon=20"):
         PlannerConfig(replan_every=30).validate()
-    with pytest.raises(ValueError, match="planner.discount=0 must be in"):
+    with pytest.raises(ValueError, match=r"planner.discount=0.0 must be in \(0, 1\]"):
         PlannerConfig(discount=0).validate()
+    with pytest.raises(ValueError, match="planner.horizon=2.5 must be an integer"):
+        PlannerConfig(horizon=2.5).validate()
+    with pytest.raises(ValueError, match="planner.grid_resolution=nan must be finite"):
+        PlannerConfig(grid_resolution=float("nan")).validate()
+    with pytest.raises(ValueError) as err:  # every bad range in one message
+        PlannerConfig(v_targets=(), field_blocked=2.0, grid_resolution=5.0).validate()
+    for part in ("planner.v_targets=() must be a non-empty list", "planner.grid_resolution=5.0 must be in [0.01, 1]",
+                 "planner.field_blocked=2.0 must be >= planner.field_penalty=4"):
+        assert part in str(err.value), part
+
+
+def test_bad_headroom_config_names_every_field_before_any_work():
+    from prism_rl.headroom.probe import HeadroomConfig
+
+    with pytest.raises(ValueError) as err:
+        HeadroomConfig.from_dict({"crowd_model": "psychic", "episodes": 0, "eval_seed": -1,
+                                  "env": {"setting": "train", "robot_visible_fraction": 1.5},
+                                  "planner": {"discount": 2.0}})
+    text = str(err.value)
+    for part in ("crowd_model='psychic' unknown; allowed: true, nominal, constant_velocity, estimated",
+                 "episodes=0 must be an integer >= 1", "eval_seed=-1 must be an integer >= 0",
+                 "env.robot_visible_fraction=1.5", "planner.discount=2.0 must be in (0, 1]"):
+        assert part in text, part
+    with pytest.raises(ValueError, match=r"planner: unknown field\(s\) \['horizn'\] \(did you mean horizon\?\)"):
+        HeadroomConfig.from_dict({"planner": {"horizn": 3}})
+    with pytest.raises(ValueError, match=r"headroom: unknown field\(s\) \['episode'\]"):
+        HeadroomConfig.from_dict({"episode": 3})
+    with pytest.raises(ValueError, match="encoder_checkpoint='nowhere.pt': crowd_model=estimated needs an existing"):
+        HeadroomConfig.from_dict({"crowd_model": "estimated", "encoder_checkpoint": "nowhere.pt"})
     with pytest.raises(ValueError, match="action_space='discrete'"):
         MPCPlanner(make_config("train", action_space="continuous"), PlannerConfig())
 
