@@ -30,6 +30,8 @@ ray_address: null       # collector=ray: null = local Ray on 127.0.0.1 | auto = 
 ray_worker_cpus: 1      # CPUs Ray reserves per worker actor
 torch_threads: 1        # torch.set_num_threads (0: torch default); 1 wins on a small shared CPU, where
                         # two OpenMP threads spin-wait on each other while the simulator holds a core
+learner_threads: 0      # torch threads of the optimisation phase only (0: torch_threads); 2 with collector=sync
+                        # on an otherwise idle 2-core machine: nothing else runs while it optimises
 
 eval:
   every: 25             # updates between evaluations on held-out seeds (0: never)

@@ -44,16 +44,16 @@ __all__ = ["check_collector", "local_processes", "worker_seeds", "make_collector
 
 
 def local_processes(cfg: TrainConfig) -> int:
-    """Busy processes the collector runs on this machine besides the learner's idle waits:
-    ``async`` runs its workers *and* the learner at once; ``multi`` and a local ``ray`` run the
-    workers while the learner waits; a ``ray`` cluster (``ray_address`` set) runs none here."""
-    if cfg.collector == "sync":
-        return 1
+    """Busy processes (or the learner's threads) the run keeps on this machine at once: the
+    learner's update uses ``learner_threads`` (else one); ``async`` runs its workers *and* the
+    learner at once; ``multi`` and a local ``ray`` run the workers while the learner waits, then the
+    update; a ``ray`` cluster (``ray_address`` set) runs no worker here."""
+    learner = max(1, cfg.learner_threads)
+    if cfg.collector == "sync" or (cfg.collector == "ray" and cfg.ray_address is not None):
+        return learner
     if cfg.collector == "async":
-        return cfg.collector_workers + 1
-    if cfg.collector == "ray" and cfg.ray_address is not None:
-        return 1
-    return cfg.collector_workers
+        return cfg.collector_workers + learner
+    return max(cfg.collector_workers, learner)
 
 
 def check_collector(cfg: TrainConfig) -> None:
@@ -70,9 +70,10 @@ def check_collector(cfg: TrainConfig) -> None:
     busy = local_processes(cfg)
     if busy > cores and not cfg.collector_oversubscribe:
         raise ValueError(
-            f"collector={cfg.collector} with collector_workers={cfg.collector_workers} runs {busy} busy "
-            f"processes on this machine's {cores} CPU cores (os.cpu_count()); lower collector_workers or "
-            "set collector_oversubscribe=true to run them anyway")
+            f"collector={cfg.collector} with collector_workers={cfg.collector_workers} and learner_threads="
+            f"{cfg.learner_threads} runs {busy} busy processes or threads on this machine's {cores} CPU cores "
+            "(os.cpu_count()); lower collector_workers or learner_threads, or set collector_oversubscribe=true "
+            "to run them anyway")
 
 
 def worker_seeds(seed: int, workers: int) -> list[int]:

@@ -179,6 +179,10 @@ class TrainConfig:
         torch_threads: ``torch.set_num_threads`` for this process (0: leave torch's default). 1 is
             fastest on a small shared CPU: the simulator runs in the same process between network
             calls, and two OpenMP threads spin-wait on each other whenever a core is taken.
+        learner_threads: ``torch.set_num_threads`` during the optimisation phase only (0: the same as
+            ``torch_threads``). With ``collector=sync`` nothing else runs then, so the update can use
+            every core the run owns (2 on an otherwise idle 2-core machine) while collection keeps
+            ``torch_threads``; leave 0 when several runs or collector workers share the cores.
         collector: ``sync`` (collect, then optimise; deterministic given ``seed``), ``async``
             (worker processes collect the next batches while this one optimises: about twice the
             frames/s when two cores are free; a batch is collected by a policy up to
@@ -216,6 +220,7 @@ class TrainConfig:
     progress: bool = True
     logger: str = "tensorboard"
     torch_threads: int = 1
+    learner_threads: int = 0
     collector: str = "sync"
     collector_workers: int = 1
     collector_oversubscribe: bool = False
@@ -261,7 +266,7 @@ class TrainConfig:
         c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder"))
         for name in ("policy", "ppo", "eval", "encoder"):
             c.nested(name)
-        c.nonnegative("seed", "torch_threads")
+        c.nonnegative("seed", "torch_threads", "learner_threads")
         for name in ("total_frames", "checkpoint_every", "log_every", "episode_window"):
             c.at_least(name, 1)
         c.require(isinstance(self.resume, bool) or self.resume == "auto", "resume", "unknown; allowed: false, true, auto")

@@ -346,7 +346,18 @@ class PolicyTrainer:
             data.set("advantage", (adv - adv.mean()) / adv.std().clamp_min(1e-8))
 
     def _optimise(self, data) -> dict[str, float]:
-        """Advantages, then ``epochs x minibatches`` PPO steps on whole env rows; returns mean loss terms."""
+        """Advantages, then ``epochs x minibatches`` PPO steps on whole env rows (with
+        ``learner_threads`` torch threads when set); returns mean loss terms."""
+        threads = torch.get_num_threads()
+        if self.cfg.learner_threads and self.cfg.learner_threads != threads:
+            torch.set_num_threads(self.cfg.learner_threads)
+            try:
+                return self._optimise_steps(data)
+            finally:
+                torch.set_num_threads(threads)
+        return self._optimise_steps(data)
+
+    def _optimise_steps(self, data) -> dict[str, float]:
         from torchrl.modules import set_recurrent_mode
 
         ppo = self.cfg.ppo

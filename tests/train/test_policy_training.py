@@ -319,6 +319,21 @@ def test_deterministic_given_seed(tmp_path):
     assert not all(torch.equal(runs[0][0][k], runs[2][0][k]) for k in runs[0][0])
 
 
+def test_learner_threads_apply_to_the_update_only_and_stay_deterministic(tmp_path):
+    seen = []
+    runs = []
+    for i in range(2):
+        cfg = tiny_config("height", seed=3, total_frames=128, eval={"seed": 99}, torch_threads=1, learner_threads=2)
+        trainer = PolicyTrainer(cfg, tmp_path / str(i), fake_env_factory)
+        trainer.minibatch_hooks.append(lambda t: seen.append(torch.get_num_threads()))
+        trainer.train()
+        trainer.close()
+        runs.append(weights(trainer.net))
+        assert torch.get_num_threads() == 1  # collection and everything after the update: torch_threads
+    assert seen and set(seen) == {2}
+    assert all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+
+
 def test_checkpoint_contents_and_load_policy(tmp_path):
     train(tiny_config("oracle", total_frames=128), tmp_path, env_factory=fake_env_factory)
     payload = load_policy_checkpoint(tmp_path / "checkpoints" / "last.pt")
@@ -630,12 +645,19 @@ def test_collector_config_is_checked_before_work(tmp_path):
         tiny_config(collector="ray", ray_address="")
     cores = os.cpu_count()
     many = tiny_config(collector="multi", collector_workers=cores * 2, ppo={"num_envs": cores * 4})
-    with pytest.raises(ValueError, match=rf"collector=multi with collector_workers={2 * cores} runs {2 * cores} busy "
-                                         rf"processes on this machine's {cores} CPU cores \(os.cpu_count\(\)\); lower "
-                                         r"collector_workers or set collector_oversubscribe=true"):
+    with pytest.raises(ValueError, match=rf"collector=multi with collector_workers={2 * cores} and learner_threads=0 "
+                                         rf"runs {2 * cores} busy processes or threads on this machine's {cores} CPU "
+                                         r"cores \(os.cpu_count\(\)\); lower collector_workers or learner_threads, or "
+                                         r"set collector_oversubscribe=true"):
         check_collector(many)
-    with pytest.raises(ValueError, match=r"collector=async with collector_workers=\d+ runs \d+ busy processes"):
+    with pytest.raises(ValueError, match=r"collector=async with collector_workers=\d+ and learner_threads=0 runs \d+ busy"):
         check_collector(tiny_config(collector="async", collector_workers=cores))  # + the learner
+    # the update's threads count too: alone with sync, beside the workers with async
+    check_collector(tiny_config(learner_threads=cores))
+    with pytest.raises(ValueError, match=rf"collector=sync with collector_workers=1 and learner_threads={cores + 1} runs"):
+        check_collector(tiny_config(learner_threads=cores + 1))
+    assert local_processes(tiny_config(collector="async", collector_workers=1, learner_threads=2)) == 3
+    assert local_processes(tiny_config(collector="multi", collector_workers=2, learner_threads=2, ppo={"num_envs": 4})) == 2
     check_collector(tiny_config(collector="multi", collector_workers=cores * 2, collector_oversubscribe=True,
                                 ppo={"num_envs": cores * 4}))
     # a cluster's workers run elsewhere; a local Ray instance's run here
