@@ -28,7 +28,7 @@ from typing import Any
 
 from prism_rl import CONF_DIR
 
-__all__ = ["hydra_app", "preflight", "job_configs", "remove_hydra_files", "remove_failed_sweeps", "HYDRA_FILES"]
+__all__ = ["hydra_app", "with_job_name", "preflight", "job_configs", "remove_hydra_files", "remove_failed_sweeps", "HYDRA_FILES"]
 
 #: what Hydra writes into ``<job dir>/.hydra`` before it calls the task
 HYDRA_FILES = ("config.yaml", "hydra.yaml", "overrides.yaml")
@@ -175,6 +175,20 @@ def remove_failed_sweeps() -> None:
             _remove_empty_parents(sweep)
 
 
+def with_job_name(argv: Sequence[str], job_name: str | None) -> list[str]:
+    """``argv`` with ``hydra.job.name=<job_name>`` among its overrides, unless it sets one itself.
+
+    It goes in front of the first override: argparse reads the overrides as one run of
+    positionals, so one appended after ``-m a=1 --cfg job`` would be "unrecognized"; with no
+    override it goes at the end.
+    """
+    argv = list(argv)
+    if job_name and not any(a.lstrip("+~").startswith("hydra.job.name=") for a in argv):
+        at = next((i for i, a in enumerate(argv) if "=" in a and not a.startswith("-")), len(argv))
+        argv.insert(at, f"hydra.job.name={job_name}")
+    return argv
+
+
 def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None], Any],
               task: Callable[[Any, Path], Any], argv: Sequence[str] | None = None, job_name: str | None = None) -> None:
     """Run ``task(validate(values, job_dir), job_dir)`` for every Hydra job of ``conf/<config_name>.yaml``.
@@ -193,13 +207,7 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig, OmegaConf
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if job_name and not any(a.lstrip("+~").startswith("hydra.job.name=") for a in argv):
-        # beside the other overrides: argparse reads the overrides as one run of positionals, so an
-        # override appended after `a=1 --cfg job` would be "unrecognized"
-        first_option = next((i for i, a in enumerate(argv) if a.startswith("-")), None)
-        at = len(argv) if first_option in (None, 0) else first_option
-        argv.insert(at, f"hydra.job.name={job_name}")
+    argv = with_job_name(list(sys.argv[1:] if argv is None else argv), job_name)
     preflight(prog, config_name, validate, argv)
 
     @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base=None)

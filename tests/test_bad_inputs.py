@@ -317,3 +317,26 @@ def test_a_scene_that_cannot_be_placed_is_a_config_error(tmp_path, capsys):
         env_config({"setting": "train", "num_boxes": [60, 60]})
     err = _refused(eval_main, ["variant=goal", "env.num_boxes=[60,60]", f"outputs={tmp_path / 'out'}"], tmp_path, capsys)
     assert "cannot be placed" in err
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["-m", "a=1", "--cfg", "job"], ["-m", "hydra.job.name=x", "a=1", "--cfg", "job"]),
+    (["a=1", "b=2", "--cfg", "job"], ["hydra.job.name=x", "a=1", "b=2", "--cfg", "job"]),
+    (["--cfg", "job", "a=1"], ["--cfg", "job", "hydra.job.name=x", "a=1"]),
+    (["-m"], ["-m", "hydra.job.name=x"]),
+    (["--cfg", "job"], ["--cfg", "job", "hydra.job.name=x"]),
+    (["a=1", "hydra.job.name=mine"], ["a=1", "hydra.job.name=mine"]),  # the user's own wins
+])
+def test_the_job_name_goes_among_the_overrides(argv, expected):
+    from prism_rl.launch import with_job_name
+
+    assert with_job_name(argv, "x") == expected
+
+
+def test_an_option_after_the_overrides_parses(capsys):
+    """`prism-train <overrides> --cfg job` prints the composed job instead of an argparse error."""
+    from prism_rl.train.ppo import main
+
+    main(["policy=oracle", "seed=5", "--cfg", "job"])
+    out = capsys.readouterr().out
+    assert "variant: oracle" in out and "seed: 5" in out
