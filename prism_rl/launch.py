@@ -178,13 +178,18 @@ def remove_failed_sweeps() -> None:
 def with_job_name(argv: Sequence[str], job_name: str | None) -> list[str]:
     """``argv`` with ``hydra.job.name=<job_name>`` among its overrides, unless it sets one itself.
 
-    It goes in front of the first override: argparse reads the overrides as one run of
-    positionals, so one appended after ``-m a=1 --cfg job`` would be "unrecognized"; with no
-    override it goes at the end.
+    It goes right after the first run of overrides: argparse reads the overrides as one run of
+    positionals, so one appended after ``a=1 --cfg job`` would be "unrecognized"; with no override
+    it goes at the end.
     """
     argv = list(argv)
     if job_name and not any(a.lstrip("+~").startswith("hydra.job.name=") for a in argv):
-        at = next((i for i, a in enumerate(argv) if "=" in a and not a.startswith("-")), len(argv))
+        def is_override(token: str) -> bool:
+            return "=" in token and not token.startswith("-")
+
+        at = next((i for i, a in enumerate(argv) if is_override(a)), len(argv))
+        while at < len(argv) and is_override(argv[at]):
+            at += 1
         argv.insert(at, f"hydra.job.name={job_name}")
     return argv
 

@@ -320,9 +320,9 @@ def test_a_scene_that_cannot_be_placed_is_a_config_error(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, expected", [
-    (["-m", "a=1", "--cfg", "job"], ["-m", "hydra.job.name=x", "a=1", "--cfg", "job"]),
-    (["a=1", "b=2", "--cfg", "job"], ["hydra.job.name=x", "a=1", "b=2", "--cfg", "job"]),
-    (["--cfg", "job", "a=1"], ["--cfg", "job", "hydra.job.name=x", "a=1"]),
+    (["-m", "a=1", "--cfg", "job"], ["-m", "a=1", "hydra.job.name=x", "--cfg", "job"]),
+    (["a=1", "b=2", "--cfg", "job"], ["a=1", "b=2", "hydra.job.name=x", "--cfg", "job"]),
+    (["--cfg", "job", "a=1"], ["--cfg", "job", "a=1", "hydra.job.name=x"]),
     (["-m"], ["-m", "hydra.job.name=x"]),
     (["--cfg", "job"], ["--cfg", "job", "hydra.job.name=x"]),
     (["a=1", "hydra.job.name=mine"], ["a=1", "hydra.job.name=mine"]),  # the user's own wins
