@@ -208,14 +208,22 @@ def job_regime(summary: Mapping) -> str:
     return str(summary.get("regime") or (summary.get("config") or {}).get("env", {}).get("regime") or "default")
 
 
+def one_regime(regimes: Sequence[str], expected: str | None, *, mixed: str, ran: str) -> str:
+    """The single regime in ``regimes`` (none: ``default``); ``ValueError`` when there are several
+    (``mixed.format(found=...)``) or it is not ``expected`` (``--regime <expected>: `` + ``ran.format(regime=...)``)."""
+    found = sorted(set(regimes)) or ["default"]
+    if len(found) > 1:
+        raise ValueError(mixed.format(found=found))
+    if expected is not None and found[0] != expected:
+        raise ValueError(f"--regime {expected}: " + ran.format(regime=found[0]))
+    return found[0]
+
+
 def sweep_regime(summaries: Sequence[Mapping], expected: str | None = None) -> str:
     """The one regime of a sweep's jobs; ``ValueError`` when they mix regimes or differ from ``expected``."""
-    found = sorted({job_regime(s) for s in summaries}) or ["default"]
-    if len(found) > 1:
-        raise ValueError(f"the sweep mixes regimes {found}: one Table 2 per regime (evaluate each into its own sweep)")
-    if expected is not None and found[0] != expected:
-        raise ValueError(f"--regime {expected}: the sweep's jobs ran in regime {found[0]!r}")
-    return found[0]
+    return one_regime([job_regime(s) for s in summaries], expected,
+                      mixed="the sweep mixes regimes {found}: one Table 2 per regime (evaluate each into its own sweep)",
+                      ran="the sweep's jobs ran in regime {regime!r}")
 
 
 def _caption(rows, summaries, cfg: ReportConfig, regime: str = "default") -> str:

@@ -70,12 +70,11 @@ def collect_runs(paths: list[str | Path]) -> list[dict[str, Any]]:
 def runs_regime(runs: list[dict[str, Any]], expected: str | None = None) -> str:
     """The one simulator regime the runs' datasets came from (``metrics.json`` ``regime``; runs from
     before regimes: ``default``); ``ValueError`` when they mix regimes or differ from ``expected``."""
-    found = sorted({str(r.get("regime") or "default") for r in runs})
-    if len(found) > 1:
-        raise ValueError(f"the runs mix regimes {found}: one Table 1 per regime (report each regime's runs apart)")
-    if expected is not None and found[0] != expected:
-        raise ValueError(f"--regime {expected}: the runs were trained in regime {found[0]!r}")
-    return found[0]
+    from prism_rl.eval.report import one_regime
+
+    return one_regime([str(r.get("regime") or "default") for r in runs], expected,
+                      mixed="the runs mix regimes {found}: one Table 1 per regime (report each regime's runs apart)",
+                      ran="the runs were trained in regime {regime!r}")
 
 
 def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
