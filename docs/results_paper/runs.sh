@@ -17,10 +17,11 @@ runs=("$from"/*_seed*/)
 [ ${#runs[@]} -gt 0 ] || { echo "$0: no runs under $from" >&2; exit 1; }
 for run in "${runs[@]}"; do
   name=$(basename "$run")
-  mkdir -p "$to/$name"
+  ckpts=("$run"/checkpoints/*.pt)
+  if [ ${#ckpts[@]} -eq 0 ]; then echo "$name: no checkpoint yet, skipped"; continue; fi
   # the checkpoint first: logs newer than it are dropped on resume, logs older than it would be a gap
   mkdir -p "$to/$name/checkpoints"
-  cp -a "$run"/checkpoints/*.pt "$to/$name/checkpoints/"
+  cp -a "${ckpts[@]}" "$to/$name/checkpoints/"
   for item in config.json metrics.jsonl eval.jsonl policy.log tb .hydra; do
     [ -e "$run/$item" ] && cp -a "$run/$item" "$to/$name/"
   done
