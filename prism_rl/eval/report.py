@@ -428,7 +428,7 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
             else:
                 sd = ys.std(0, ddof=1) if len(series) > 1 else np.zeros_like(mean)
                 lo, hi = mean - sd, mean + sd
-            (line,) = ax.plot(grid, mean, label=f"{_method_label(variant)} ({len(series)} seeds)")
+            (line,) = ax.plot(grid, mean, label=f"{_method_label(variant)} ({len(series)} seed{'' if len(series) == 1 else 's'})")
             ax.fill_between(grid, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
             drawn[tag][variant] = {"seeds": len(series), "frames": float(end), "final_mean": float(mean[-1])}
         ax.set_xlabel("frames")
