@@ -26,6 +26,7 @@ num_threads: null
 epochs: 10
 batch_frames: 32          # frames per minibatch (~256 targets in the train setting)
 progress: true
+retest_checkpoint: null   # a checkpoint_best.pt of this config whose run dir was lost: test it again, train nothing
 
 # prism_rl.data.InteractionDataConfig (+ build_if_missing / overwrite)
 data:

@@ -47,7 +47,7 @@ from prism_rl.metrics import (
 )
 from prism_rl.models import StandardizedEncoder
 from prism_rl.objectives import TERMS, PrismLoss
-from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, save_checkpoint
+from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, plain_config, save_checkpoint
 from prism_rl.train.encoder_config import EncoderTrainConfig, config_from_dict
 from prism_rl.train.phase1 import (
     CHECKPOINT_NAME,
@@ -69,6 +69,7 @@ __all__ = [
     "main",
     "make_encoder",
     "make_scheduler",
+    "retest",
     "train",
 ]
 
@@ -173,6 +174,8 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
     from tqdm.auto import tqdm
 
     cfg.validate()
+    if cfg.retest_checkpoint is not None:
+        return retest(cfg, data)
     if cfg.model["name"] == "t4p":
         from prism_rl.train.t4p import train_t4p
 
@@ -224,17 +227,70 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
                 best_val, best_epoch = val_objective, epoch + 1
                 save_checkpoint(ckpt_path, encoder_payload(encoder, cfg, epoch + 1, val_metrics))
 
-        # --- test the best checkpoint
         best = load_encoder_checkpoint(ckpt_path, map_location=device)
-        encoder.load_state_dict(best["state_dict"])
-        train_out = embed(encoder, loss, data["train"], cfg.eval.batch_frames, device, cfg.recon_units)
-        probe_train = subset_targets(train_out, cfg.eval.probe_train_max, cfg.eval.subset_seed)
-        test_metrics, test_out = evaluate(
-            encoder, loss, data["test"], cfg, device, cfg.batch_frames, probe_train=probe_train
-        )
-        summary = finish_run(run, cfg, row=cfg.objective.name, label=cfg.objective.label, best_epoch=best_epoch,
-                             step=step, test_metrics=test_metrics, history=history, train_seconds=train_seconds,
-                             z=test_out["z"], mu=test_out["mu"], subset=test_out["subset"])
+        summary = _test_best(run, cfg, encoder, loss, best, best_epoch=best_epoch, step=step, history=history,
+                             train_seconds=train_seconds)
+    finally:
+        run.close()
+    return summary
+
+
+def _test_best(run, cfg: EncoderTrainConfig, encoder: StandardizedEncoder, loss: PrismLoss, best: dict[str, Any],
+               **summary: Any) -> dict[str, Any]:
+    """Test the weights of checkpoint ``best`` (test split; linear probe fitted on the train split)
+    and write ``metrics.json`` / ``test_embeddings.pt`` (:func:`~prism_rl.train.phase1.finish_run`)."""
+    encoder.load_state_dict(best["state_dict"])
+    train_out = embed(encoder, loss, run.data["train"], cfg.eval.batch_frames, run.device, cfg.recon_units)
+    probe_train = subset_targets(train_out, cfg.eval.probe_train_max, cfg.eval.subset_seed)
+    test_metrics, test_out = evaluate(
+        encoder, loss, run.data["test"], cfg, run.device, cfg.batch_frames, probe_train=probe_train
+    )
+    return finish_run(run, cfg, row=cfg.objective.name, label=cfg.objective.label, test_metrics=test_metrics,
+                      z=test_out["z"], mu=test_out["mu"], subset=test_out["subset"], **summary)
+
+
+#: what a checkpoint's recorded ``train_config`` must share with the config that re-tests it
+RETEST_FIELDS = ("seed", "epochs", "batch_frames", "encoder", "standardize_inputs", "recon_units", "objective",
+                 "optim", "schedule", "model")
+
+
+def retest_source(cfg: EncoderTrainConfig) -> dict[str, Any]:
+    """The checkpoint ``cfg.retest_checkpoint``, refused (``ValueError`` naming the fields) unless its
+    recorded training config equals ``cfg`` in :data:`RETEST_FIELDS` and in ``data`` (the path aside)."""
+    path = cfg.retest_checkpoint
+    best = load_encoder_checkpoint(path)
+    if best.get("model", "prism") != "prism":
+        raise ValueError(f"retest_checkpoint={path!r}: a {best.get('model')!r} checkpoint; only model=prism is re-tested")
+    recorded, mine = best.get("train_config") or {}, plain_config(cfg)
+    differ = [k for k in RETEST_FIELDS if recorded.get(k) != mine.get(k)]
+    data_r, data_m = dict(recorded.get("data") or {}), dict(mine["data"])
+    differ += [f"data.{k}" for k in sorted(set(data_r) | set(data_m)) if k != "path" and data_r.get(k) != data_m.get(k)]
+    if differ:
+        shown = "; ".join(f"{k}: checkpoint {_pick(recorded, k)!r}, config {_pick(mine, k)!r}" for k in differ)
+        raise ValueError(f"retest_checkpoint={path!r} was trained with another config ({shown}); "
+                         "re-test it with the overrides it was trained with")
+    return best
+
+
+def _pick(values: dict[str, Any], dotted: str) -> Any:
+    for part in dotted.split("."):
+        values = values.get(part) if isinstance(values, dict) else None
+    return values
+
+
+def retest(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = None) -> dict[str, Any]:
+    """Re-test ``cfg.retest_checkpoint`` (a run directory lost, its checkpoint kept): the test metrics
+    and embeddings :func:`train` would have written, into ``cfg.out_dir`` with a copy of the checkpoint.
+    ``metrics.json`` has ``retested_from`` (the path), ``best_epoch`` from the checkpoint, no validation
+    history and ``seconds.train`` None (the training time was not recorded in the checkpoint)."""
+    best = retest_source(cfg)
+    run = start_run(cfg, data, who="retest")
+    try:
+        save_checkpoint(run.out_dir / CHECKPOINT_NAME, best)
+        encoder = make_encoder(cfg).to(run.device)
+        loss = PrismLoss(cfg.objective.loss_config())
+        summary = _test_best(run, cfg, encoder, loss, best, best_epoch=int(best.get("epoch", -1)), step=0,
+                             history=[], train_seconds=None, retested_from=str(cfg.retest_checkpoint))
     finally:
         run.close()
     return summary
@@ -248,6 +304,8 @@ def _validate(values: dict[str, Any], run_dir: Path | None) -> EncoderTrainConfi
     path = Path(cfg.data.path)
     if not cfg.overwrite_data and not (cfg.build_if_missing and not (path / "meta.json").exists()):
         check_dataset(path, expected=cfg.data)
+    if cfg.retest_checkpoint is not None:
+        retest_source(cfg)
     return cfg
 
 

@@ -155,6 +155,12 @@ class EncoderTrainConfig:
             batch: 256 samples, about 32 frames of the train setting).
         progress: tqdm bars.
         out_dir: run directory (Hydra's output dir); checkpoints, metrics and TensorBoard go there.
+        retest_checkpoint: a ``checkpoint_best.pt`` this config trained, whose run directory was lost
+            (None: train). Set, nothing is trained: the checkpoint is tested as training would have
+            tested it (test split, linear probe on the train split) and ``metrics.json`` /
+            ``test_embeddings.pt`` are written again, marked ``retested_from`` (no validation history,
+            no training time). The checkpoint's recorded training config must match in seed,
+            objective, encoder, dataset and model.
         data: :class:`~prism_rl.data.InteractionDataConfig` plus ``build_if_missing`` / ``overwrite``.
         encoder: :class:`~prism_rl.models.PrismEncoderConfig` fields (``T`` comes from ``data.history``).
         standardize_inputs: wrap the encoder in :class:`StandardizedEncoder` with the train split's
@@ -177,6 +183,7 @@ class EncoderTrainConfig:
     batch_frames: int = 32
     progress: bool = True
     out_dir: str = "outputs/encoder/run"
+    retest_checkpoint: str | None = None
     data: InteractionDataConfig = field(default_factory=InteractionDataConfig)
     build_if_missing: bool = False
     overwrite_data: bool = False

@@ -287,3 +287,36 @@ def test_checkpoint_drives_prism_transforms_on_crowdnav(tmp_path: Path) -> None:
     assert z.shape == (2, T + 3, 15, 8)
     assert torch.isfinite(z).all()
     assert z[:, -1].abs().sum() > 0  # estimates were taken once T frames existed
+
+
+def test_retest_checkpoint_reproduces_the_test_metrics_of_a_lost_run(tmp_path: Path) -> None:
+    from prism_rl.eval.table1 import aggregate
+
+    data = synthetic_splits()
+    trained = train(tiny_config(tmp_path / "a"), data=data)
+    ckpt = tmp_path / "a" / "run" / CHECKPOINT_NAME
+    kept = tmp_path / "kept.pt"
+    kept.write_bytes(ckpt.read_bytes())  # the run directory is lost, the checkpoint kept
+    again = train(tiny_config(tmp_path / "b", retest_checkpoint=str(kept)), data=data)
+    run = tmp_path / "b" / "run"
+    on_disk = json.loads((run / "metrics.json").read_text())
+    assert on_disk["test"] == pytest.approx(trained["test"])  # same weights, same data, same metrics
+    assert on_disk["retested_from"] == str(kept) and on_disk["best_epoch"] == trained["best_epoch"]
+    assert on_disk["val_history"] == [] and on_disk["seconds"]["train"] is None
+    torch.testing.assert_close(torch.load(run / CHECKPOINT_NAME, weights_only=True)["state_dict"],
+                               torch.load(ckpt, weights_only=True)["state_dict"])
+    # Table 1's training time counts the trained run only
+    table = aggregate([{**trained, "seed": 0}, {**on_disk, "seed": 1}])
+    assert table[0]["seeds"] == [0, 1]
+    assert table[0]["train_minutes"] == pytest.approx(trained["seconds"]["total"] / 60.0)
+
+
+@pytest.mark.parametrize("override, field", [({"seed": 1}, "seed"), ({"objective": _row("rnc_only")}, "objective"),
+                                             ({"data": {"history": T, "path": "x", "num_samples": 7}}, "data.num_samples")])
+def test_retest_refuses_a_checkpoint_of_another_config(tmp_path: Path, override, field) -> None:
+    train(tiny_config(tmp_path / "a", epochs=1), data=synthetic_splits())
+    ckpt = tmp_path / "a" / "run" / CHECKPOINT_NAME
+    cfg = tiny_config(tmp_path / "b", epochs=1, retest_checkpoint=str(ckpt), **override)
+    with pytest.raises(ValueError, match=rf"retest_checkpoint=.* was trained with another config \({field}: checkpoint"):
+        train(cfg, data=synthetic_splits())
+    assert not (tmp_path / "b" / "run").exists()  # refused before any work
