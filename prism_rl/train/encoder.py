@@ -38,6 +38,7 @@ import torch
 from tensordict import TensorDict
 
 from prism_rl.data.interactions import InteractionFrames, check_dataset, regime_argv
+from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import (
     evaluation_subset,
     linear_probe_mae,
@@ -256,15 +257,20 @@ RETEST_FIELDS = ("seed", "epochs", "batch_frames", "encoder", "standardize_input
 
 def retest_source(cfg: EncoderTrainConfig) -> dict[str, Any]:
     """The checkpoint ``cfg.retest_checkpoint``, refused (``ValueError`` naming the fields) unless its
-    recorded training config equals ``cfg`` in :data:`RETEST_FIELDS` and in ``data`` (the path aside)."""
+    recorded training config equals ``cfg`` in :data:`RETEST_FIELDS` and in the fields that determine the data
+    (:meth:`~prism_rl.data.InteractionDataConfig.generation_dict`)."""
     path = cfg.retest_checkpoint
     best = load_encoder_checkpoint(path)
     if best.get("model", "prism") != "prism":
         raise ValueError(f"retest_checkpoint={path!r}: a {best.get('model')!r} checkpoint; only model=prism is re-tested")
     recorded, mine = best.get("train_config") or {}, plain_config(cfg)
     differ = [k for k in RETEST_FIELDS if recorded.get(k) != mine.get(k)]
-    data_r, data_m = dict(recorded.get("data") or {}), dict(mine["data"])
-    differ += [f"data.{k}" for k in sorted(set(data_r) | set(data_m)) if k != "path" and data_r.get(k) != data_m.get(k)]
+    try:  # the fields that determine the data (not where it lives)
+        data_r = data_config_from_dict(recorded.get("data")).generation_dict()
+    except (TypeError, ValueError):
+        data_r = {}
+    data_m = cfg.data.generation_dict()
+    differ += [f"data.{k}" for k in sorted(set(data_r) | set(data_m)) if data_r.get(k) != data_m.get(k)]
     if differ:
         shown = "; ".join(f"{k}: checkpoint {_pick(recorded, k)!r}, config {_pick(mine, k)!r}" for k in differ)
         raise ValueError(f"retest_checkpoint={path!r} was trained with another config ({shown}); "

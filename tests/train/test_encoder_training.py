@@ -297,7 +297,9 @@ def test_retest_checkpoint_reproduces_the_test_metrics_of_a_lost_run(tmp_path: P
     ckpt = tmp_path / "a" / "run" / CHECKPOINT_NAME
     kept = tmp_path / "kept.pt"
     kept.write_bytes(ckpt.read_bytes())  # the run directory is lost, the checkpoint kept
-    again = train(tiny_config(tmp_path / "b", retest_checkpoint=str(kept)), data=data)
+    # where the dataset lives and progress bars are not part of the config that must match
+    again = train(tiny_config(tmp_path / "b", retest_checkpoint=str(kept),
+                              data={"history": T, "path": str(tmp_path / "elsewhere"), "progress": False}), data=data)
     run = tmp_path / "b" / "run"
     on_disk = json.loads((run / "metrics.json").read_text())
     assert on_disk["test"] == pytest.approx(trained["test"])  # same weights, same data, same metrics
