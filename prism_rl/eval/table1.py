@@ -94,7 +94,7 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             else:
                 std = float(values.std(unbiased=True)) if values.numel() > 1 else 0.0
                 entry[key] = (float(values.mean()), std)
-        trained = [r["seconds"]["total"] for r in rs if r["seconds"].get("train") is not None]  # not re-tests
+        trained = [r["seconds"]["total"] for r in rs if "retested_from" not in r]  # a re-test trained nothing
         entry["train_minutes"] = sum(trained) / len(trained) / 60.0 if trained else math.nan
         table.append(entry)
     return _ordered(table)

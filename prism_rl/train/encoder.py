@@ -264,24 +264,19 @@ def retest_source(cfg: EncoderTrainConfig) -> dict[str, Any]:
     if best.get("model", "prism") != "prism":
         raise ValueError(f"retest_checkpoint={path!r}: a {best.get('model')!r} checkpoint; only model=prism is re-tested")
     recorded, mine = best.get("train_config") or {}, plain_config(cfg)
-    differ = [k for k in RETEST_FIELDS if recorded.get(k) != mine.get(k)]
+    differ = [(k, recorded.get(k), mine.get(k)) for k in RETEST_FIELDS if recorded.get(k) != mine.get(k)]
     try:  # the fields that determine the data (not where it lives)
         data_r = data_config_from_dict(recorded.get("data")).generation_dict()
     except (TypeError, ValueError):
         data_r = {}
     data_m = cfg.data.generation_dict()
-    differ += [f"data.{k}" for k in sorted(set(data_r) | set(data_m)) if data_r.get(k) != data_m.get(k)]
+    differ += [(f"data.{k}", data_r.get(k), data_m.get(k)) for k in sorted(set(data_r) | set(data_m))
+               if data_r.get(k) != data_m.get(k)]
     if differ:
-        shown = "; ".join(f"{k}: checkpoint {_pick(recorded, k)!r}, config {_pick(mine, k)!r}" for k in differ)
+        shown = "; ".join(f"{k}: checkpoint {theirs!r}, config {ours!r}" for k, theirs, ours in differ)
         raise ValueError(f"retest_checkpoint={path!r} was trained with another config ({shown}); "
                          "re-test it with the overrides it was trained with")
     return best
-
-
-def _pick(values: dict[str, Any], dotted: str) -> Any:
-    for part in dotted.split("."):
-        values = values.get(part) if isinstance(values, dict) else None
-    return values
 
 
 def retest(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = None) -> dict[str, Any]:
