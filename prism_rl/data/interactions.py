@@ -188,6 +188,16 @@ class InteractionDataConfig:
             d["env"] = {k: v for k, v in d["env"].items() if k != "regime"}
         return d
 
+    def generation_differences(self, recorded: dict[str, Any] | None) -> list[tuple[str, Any, Any]]:
+        """``(field, recorded value, this config's value)`` for every field of :meth:`generation_dict`
+        in which the data config ``recorded`` (a plain dict, as saved) differs from this one.
+
+        Raises:
+            TypeError, ValueError: ``recorded`` is not a valid data config (:func:`config_from_dict`).
+        """
+        theirs, mine = config_from_dict(recorded).generation_dict(), self.generation_dict()
+        return [(k, theirs.get(k), mine[k]) for k in sorted(mine) if theirs.get(k) != mine[k]]
+
 
 def config_from_dict(values: dict[str, Any] | None) -> InteractionDataConfig:
     """:class:`InteractionDataConfig` from a plain (e.g. Hydra) dict, validated; unknown keys raise
@@ -596,13 +606,11 @@ def check_dataset(path: str | Path, expected: InteractionDataConfig | None = Non
         )
     if expected is not None:
         try:
-            stored = config_from_dict(_read_config(path)).generation_dict()
+            diff = expected.generation_differences(_read_config(path))
         except Exception as err:  # missing or malformed config.yaml
             raise DatasetError(f"dataset {path}: config.yaml is missing or invalid ({err})") from None
-        wanted = expected.generation_dict()
-        diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
         if diff:
-            detail = "; ".join(f"{k}: stored {stored.get(k)!r}, requested {wanted[k]!r}" for k in diff)
+            detail = "; ".join(f"{k}: stored {stored!r}, requested {wanted!r}" for k, stored, wanted in diff)
             raise DatasetError(
                 f"dataset {path} was generated with a different config ({detail}); rebuild it with "
                 "data.overwrite=true or point data.path elsewhere"

@@ -38,7 +38,6 @@ import torch
 from tensordict import TensorDict
 
 from prism_rl.data.interactions import InteractionFrames, check_dataset, regime_argv
-from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import (
     evaluation_subset,
     linear_probe_mae,
@@ -266,12 +265,10 @@ def retest_source(cfg: EncoderTrainConfig) -> dict[str, Any]:
     recorded, mine = best.get("train_config") or {}, plain_config(cfg)
     differ = [(k, recorded.get(k), mine.get(k)) for k in RETEST_FIELDS if recorded.get(k) != mine.get(k)]
     try:  # the fields that determine the data (not where it lives)
-        data_r = data_config_from_dict(recorded.get("data")).generation_dict()
-    except (TypeError, ValueError):
-        data_r = {}
-    data_m = cfg.data.generation_dict()
-    differ += [(f"data.{k}", data_r.get(k), data_m.get(k)) for k in sorted(set(data_r) | set(data_m))
-               if data_r.get(k) != data_m.get(k)]
+        data_diff = cfg.data.generation_differences(recorded.get("data"))
+    except (TypeError, ValueError):  # no valid data config recorded: every field differs
+        data_diff = [(k, None, v) for k, v in sorted(cfg.data.generation_dict().items())]
+    differ += [(f"data.{k}", theirs, ours) for k, theirs, ours in data_diff]
     if differ:
         shown = "; ".join(f"{k}: checkpoint {theirs!r}, config {ours!r}" for k, theirs, ours in differ)
         raise ValueError(f"retest_checkpoint={path!r} was trained with another config ({shown}); "
