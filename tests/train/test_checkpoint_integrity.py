@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import shutil
 import struct
+import time
 import zipfile
 from pathlib import Path
 
@@ -205,19 +206,45 @@ def test_logs_of_a_run_without_checkpoint_are_not_mixed_into_a_new_run(tmp_path)
             PolicyTrainer(tiny_config("height", resume=resume), tmp_path, fake_env_factory)
 
 
-def test_tensorboard_keeps_every_point_across_resumes(tmp_path):
+class _LaterClock:
+    """``time`` as TensorBoard's event-file writer sees it, ``offset`` seconds ahead."""
+
+    def __init__(self):
+        self.offset = 0.0
+
+    def time(self):
+        return time.time() + self.offset
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def test_tensorboard_keeps_every_point_across_resumes(tmp_path, monkeypatch):
     """A run killed after logging a step it had not checkpointed: on resume that step is replaced, and
-    the checkpoint's own step (which the writer used to purge) is kept."""
+    the checkpoint's own step (which the writer used to purge) is kept.
+
+    TensorBoard reads a run's event files in name order: ``events.out.tfevents.<second>.<host>.<pid>.<n>``.
+    A real resume is a new process started seconds later, so its file sorts last; three ``train()`` calls
+    in one process within one second would sort by the counter ``n`` as text (``.10`` before ``.9``), so
+    each call here gets its own later second."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.summary.writer import event_file_writer
+
+    clock = _LaterClock()
+    monkeypatch.setattr(event_file_writer, "time", clock)
 
     def cfg(frames, resume):
         return tiny_config("height", total_frames=frames, logger="tensorboard", run_name="tb", resume=resume)
 
     train(cfg(128, False), tmp_path, env_factory=fake_env_factory)        # steps 64, 128; checkpoint at 128
     saved = (tmp_path / "checkpoints" / "last.pt").read_bytes()
+    clock.offset = 10.0
     train(cfg(192, True), tmp_path, env_factory=fake_env_factory)         # logs 192, checkpoints 192
     (tmp_path / "checkpoints" / "last.pt").write_bytes(saved)             # ... as if killed before that checkpoint
+    clock.offset = 20.0
     train(cfg(256, True), tmp_path, env_factory=fake_env_factory)         # resumes at 128: 192 again, 256
+    names = sorted(p.name for p in (tmp_path / "tb" / "tb").glob("events.out.tfevents.*"))
+    assert len(names) == 3 and len({n.split(".")[3] for n in names}) == 3  # one file per call, each its second
     acc = EventAccumulator(str(tmp_path / "tb" / "tb"))
     acc.Reload()
     assert [e.step for e in acc.Scalars("train/lr")] == [64, 128, 192, 256]
