@@ -77,6 +77,7 @@ from prism_rl.train.rollout import (
     evaluate_policy,
     load_frozen_encoder,
 )
+from prism_rl.validation import ConfigError
 
 __all__ = ["PolicyTrainer", "train", "main", "check_run_dir"]
 
@@ -99,6 +100,7 @@ def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
         if cfg.resume is False:
             raise FileExistsError(f"{last} exists: pass resume=true (or resume=auto) to continue that run, or "
                                   "choose another run_name")
+        check_resume_config(cfg, load_policy_checkpoint(last)["config"], last)
         return last
     if cfg.resume is True:
         raise FileNotFoundError(f"resume=true but there is no checkpoint to continue at {last}; "
@@ -109,6 +111,32 @@ def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
                               "(nothing to resume): remove them or choose another run_name, so the logs of two runs "
                               "do not mix")
     return None
+
+
+#: config sections a continued run keeps: what it trains on (``seed``: its scenario stream, ``env``,
+#: ``prism``) and how (``ppo``); the network is checked by the checkpoint's signature. The rest
+#: (``total_frames``, ``eval``, the collector, threads, logging) may change on resume.
+RESUME_KEPT = ("seed", "env", "ppo", "prism")
+
+
+def check_resume_config(cfg: TrainConfig, saved: Mapping[str, Any], path: str | os.PathLike) -> None:
+    """Refuse to continue the run of checkpoint ``path`` (its config ``saved``) with other values in
+    :data:`RESUME_KEPT`: a changed default (``conf/ppo/default.yaml``) or a forgotten override
+    (``regime=paper``) would otherwise change a run half-way without a word.
+
+    Raises:
+        ConfigError: naming every differing field with this config's value and the checkpoint's.
+    """
+    now = cfg.to_dict()
+    old = flatten_hparams({k: saved.get(k) for k in RESUME_KEPT if k in saved})
+    new = flatten_hparams({k: now[k] for k in RESUME_KEPT if k in saved})
+    # fields the checkpoint predates are not compared (it cannot say which value it used)
+    changed = [f"{name}={new.get(name, '<unset>')!r} (checkpoint: {value!r})"
+               for name, value in sorted(old.items()) if new.get(name, "<unset>") != value]
+    if changed:
+        raise ConfigError(f"resume continues {path} as it was trained, but this config differs in "
+                          f"{', '.join(changed)}: pass the checkpoint's values (the run's config.json), "
+                          "or choose another run_name for a new run")
 
 
 # =================================================================================== trainer

@@ -23,7 +23,7 @@ from prism_rl.train.checkpoint import (
     load_tensors,
     save_checkpoint,
 )
-from prism_rl.train.ppo import PolicyTrainer, train
+from prism_rl.train.ppo import PolicyTrainer, check_run_dir, train
 from prism_rl.validation import ConfigError
 from test_policy_training import fake_env_factory, tiny_config
 
@@ -195,6 +195,25 @@ def test_resume_modes(tmp_path):
     train(tiny_config("height", resume="auto"), tmp_path / "auto", env_factory=fake_env_factory)  # fresh
     trainer = PolicyTrainer(tiny_config("height", resume="auto", total_frames=128), tmp_path / "auto", fake_env_factory)
     assert trainer.frames == 64  # continued
+    trainer.close()
+
+
+def test_resume_refuses_another_algorithm_or_world_and_allows_a_longer_run(tmp_path):
+    train(tiny_config("height"), tmp_path, env_factory=fake_env_factory)
+    lr = tiny_config("height").ppo.lr
+    changed = tiny_config("height", resume=True, total_frames=128, ppo={"epochs": 2, "lr": lr * 2},
+                          env={"setting": "more_crowded"})
+    with pytest.raises(ConfigError, match=r"resume continues .*last.pt as it was trained, but this config differs in "
+                                          r"env.setting='more_crowded' \(checkpoint: 'train'\), ppo.epochs=2 "
+                                          r"\(checkpoint: 1\), ppo.lr=0.0006 \(checkpoint: 0.0003\): pass the "
+                                          r"checkpoint's values"):
+        check_run_dir(changed, tmp_path)
+    with pytest.raises(ConfigError, match=r"seed=1 \(checkpoint: 0\)"):
+        PolicyTrainer(tiny_config("height", resume=True, seed=1), tmp_path, fake_env_factory)
+    # a longer budget, evaluation and logging settings may change
+    trainer = PolicyTrainer(tiny_config("height", resume=True, total_frames=128, eval={"every": 1}), tmp_path,
+                            fake_env_factory)
+    assert trainer.frames == 64
     trainer.close()
 
 
