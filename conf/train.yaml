@@ -7,7 +7,7 @@ defaults:
   - env: train          # conf/env/*.yaml: setting + SimConfig overrides
   - regime: default     # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - policy: height      # height | prism | oracle (conf/policy/)
-  - ppo: default        # default (CPU-tuned) | height_paper (conf/ppo/)
+  - ppo: default        # default (CPU-tuned) | epochs4 (the default before issue 14) | height_paper (conf/ppo/)
   - _self_
 
 seed: 0                 # torch / numpy / python RNGs and the training scenario stream

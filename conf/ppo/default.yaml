@@ -3,8 +3,12 @@ num_envs: 32            # one natively batched env: more envs amortise the per-s
                         # simulator and network (more than 28 gains little on 2 cores)
 rollout_steps: 64       # 2048 frames per update: longer windows give the GRU and GAE more context
                         # than HEIGHT's 30 and halve the number of (costly) optimisation phases
-epochs: 4               # fewer passes than HEIGHT's 5: the optimisation phase is a large share of CPU time
-minibatches: 4          # 8 env sequences x 64 steps = 512 samples per gradient step
+epochs: 2               # two passes (HEIGHT: 5): the optimisation phase is most of an update's CPU time, and
+                        # its cost is per pass, nearly whatever the minibatch size
+minibatches: 8          # 4 env sequences x 64 steps = 256 samples per gradient step: 16 gradient steps per
+                        # update, as 4 epochs x 4 minibatches had, for half the FLOPs. 2e6 frames of `height`
+                        # reach 0.835 held-out success (4 x 4: 0.750; 2 x 4 learned far slower), docs/learning.
+                        # ppo=epochs4 is the earlier preset (docs/results, docs/results_paper were made with it)
 lr: 3.0e-4              # 6x HEIGHT's 5e-5: HEIGHT can afford 2e8 frames, this preset targets a few 1e6
 lr_schedule: linear
 lr_final_fraction: 0.1  # keep 10 % at the end rather than stalling at zero

@@ -60,8 +60,8 @@ class PPOConfig:
 
     num_envs: int = 32
     rollout_steps: int = 64
-    epochs: int = 4
-    minibatches: int = 4
+    epochs: int = 2
+    minibatches: int = 8
     lr: float = 3e-4
     lr_schedule: str = "linear"
     lr_final_fraction: float = 0.1

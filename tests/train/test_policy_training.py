@@ -516,6 +516,17 @@ def test_hydra_configs_compose_and_validate(policy, ppo):
     assert cfg.to_dict() == defaults.to_dict()  # conf/train.yaml mirrors TrainConfig
 
 
+def test_epochs4_preset_is_the_ppo_of_the_published_runs():
+    """``ppo=epochs4`` reproduces (and may continue) the runs of docs/results_paper, made before the
+    default became 2 epochs x 8 minibatches."""
+    runs = sorted((Path(__file__).resolve().parents[2] / "docs" / "results_paper" / "runs").glob("*/config.json"))
+    assert len(runs) >= 6
+    preset = TrainConfig.from_dict(_compose(["ppo=epochs4"])).to_dict()["ppo"]
+    for path in runs:
+        assert json.loads(path.read_text())["ppo"] == preset, path.parent.name
+    assert preset != TrainConfig().to_dict()["ppo"] and (preset["epochs"], preset["minibatches"]) == (4, 4)
+
+
 def test_hydra_rejects_unknown_policy_and_negative_lr():
     from hydra.errors import ConfigCompositionException
 
