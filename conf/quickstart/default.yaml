@@ -31,6 +31,7 @@ demo:                       # part 2: the pipeline from scratch; budgets check t
   policy_frames: 4096       # PPO frames per policy: 4 updates (docs/results: 2e6; paper: 2e8)
   policy_envs: 16
   policy_rollout: 64
+  policy_minibatches: 8     # ppo.minibatches (must divide policy_envs)
   train_eval_episodes: 4    # the trainer's held-out evaluation at the end (default config: 32)
   eval_settings: [train]    # part 1 covers all five settings
   eval_episodes: 2          # per setting (untrained policies mostly run to the 50 s timeout)

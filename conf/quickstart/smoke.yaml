@@ -12,6 +12,7 @@ demo:
   policy_frames: 256
   policy_envs: 4
   policy_rollout: 32
+  policy_minibatches: 2
   train_eval_episodes: 2
   eval_episodes: 2
   eval_envs: 2

@@ -161,7 +161,8 @@ class DemoConfig:
         dataset_samples: phase-1 targets (the paper: 1e5).
         encoder_epochs, encoder_d_model: phase-1 epochs and encoder width (the default config: 10, 64).
         policy_frames: PPO frames per policy (docs/results: 2e6, the paper: 2e8).
-        policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update.
+        policy_envs: PPO envs (``ppo.num_envs``); ``policy_rollout``: steps per env per update;
+            ``policy_minibatches``: ``ppo.minibatches`` (must divide ``policy_envs``).
         train_eval_episodes: held-out episodes of the trainer's evaluation at the end of training
             (``eval.episodes``; the default config: 32).
         eval_settings: the settings the demo's policies are evaluated in (part 1 covers all five).
@@ -178,6 +179,7 @@ class DemoConfig:
     policy_frames: int = 4096
     policy_envs: int = 16
     policy_rollout: int = 64
+    policy_minibatches: int = 8
     train_eval_episodes: int = 4
     eval_settings: tuple[str, ...] = ("train",)
     eval_episodes: int = 2
@@ -192,8 +194,11 @@ class DemoConfig:
         c = Checker(self, prefix).types()
         c.nonnegative("seed")
         for name in ("dataset_samples", "encoder_epochs", "encoder_d_model", "policy_frames", "policy_envs",
-                     "policy_rollout", "train_eval_episodes", "eval_episodes", "eval_envs"):
+                     "policy_rollout", "policy_minibatches", "train_eval_episodes", "eval_episodes", "eval_envs"):
             c.at_least(name, 1)
+        c.require(self.policy_minibatches < 1 or self.policy_envs % self.policy_minibatches == 0,
+                  "policy_minibatches", f"must divide {prefix}policy_envs={self.policy_envs} (PPO minibatches are "
+                  "whole env sequences)")
         c.at_least("bootstrap", 2)
         c.require(len(self.eval_settings) >= 1 and set(self.eval_settings) <= set(_settings()), "eval_settings",
                   f"must be a non-empty list of {', '.join(_settings())}")
@@ -318,6 +323,7 @@ def demo_stages(cfg: QuickstartConfig) -> list[Stage]:
         Stage("demo policies (height, prism)", [
             py, "-m", "prism_rl.train.ppo", "-m", "policy=height,prism", f"regime={cfg.regime}", f"seed={dc.seed}",
             f"total_frames={dc.policy_frames}", f"ppo.num_envs={dc.policy_envs}", f"ppo.rollout_steps={dc.policy_rollout}",
+            f"ppo.minibatches={dc.policy_minibatches}",
             f"eval.episodes={dc.train_eval_episodes}", f"encoder.checkpoint={encoder_dir / 'checkpoint_best.pt'}",
             f"hydra.sweep.dir={policy_dir}"],
             logs / "demo_2_policies.log"),

@@ -37,6 +37,7 @@ def test_smoke_budget_and_overrides():
     ("huge", [], "budget='huge' unknown; allowed: default, smoke"),
     ("default", ["demo.seed"], "override 'demo.seed' must be key=value"),
     ("default", ["regime=crowded"], "regime='crowded' unknown; allowed: default, paper"),
+    ("smoke", ["demo.policy_minibatches=8"], "demo.policy_minibatches=8 must divide demo.policy_envs=4"),
 ])
 def test_bad_config_names_the_field(budget, overrides, message):
     with pytest.raises(ValueError) as err:
