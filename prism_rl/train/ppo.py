@@ -35,8 +35,8 @@ Resume restores model, optimiser, scheduler, counters, RNG states and the recent
 environments start fresh episodes from a seed derived from ``(seed, updates)`` (in-flight episodes
 of the killed run are lost, their frames are not counted twice), and TensorBoard events written
 after the checkpoint are purged (the checkpoint's own step is kept) so the curves continue in the
-same run. :func:`check_run_dir` says what ``resume`` finds; nothing is written to the run directory
-before the checkpoint, the encoder, the envs and the network are all built.
+same run. :func:`resume_point` says what ``resume`` finds (and refuses another config); nothing is
+written to the run directory before the checkpoint, the encoder, the envs and the network are all built.
 """
 
 from __future__ import annotations
@@ -87,12 +87,22 @@ RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb")
 
 
 def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
-    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error.
+    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error
+    (:func:`resume_point` without the loaded checkpoint)."""
+    return resume_point(cfg, run_dir)[0]
+
+
+def resume_point(cfg: TrainConfig, run_dir: str | os.PathLike, map_location: str | torch.device = "cpu"
+                 ) -> tuple[Path | None, dict[str, Any] | None]:
+    """``(checkpoint path, loaded checkpoint)`` that ``cfg.resume`` continues from, ``(None, None)`` for a
+    fresh run, or an error.
 
     Raises:
         FileExistsError: ``resume=false`` and the run has a checkpoint; or no checkpoint but logs of
             an earlier run (they would mix with this run's).
         FileNotFoundError: ``resume=true`` and there is no checkpoint (``resume=auto`` starts fresh then).
+        CheckpointError: the checkpoint does not load (:func:`load_policy_checkpoint`).
+        ConfigError: ``cfg`` differs from the checkpoint's config (:func:`check_resume_config`).
     """
     run_dir = Path(run_dir)
     last = run_dir / "checkpoints" / "last.pt"
@@ -100,8 +110,9 @@ def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
         if cfg.resume is False:
             raise FileExistsError(f"{last} exists: pass resume=true (or resume=auto) to continue that run, or "
                                   "choose another run_name")
-        check_resume_config(cfg, load_policy_checkpoint(last)["config"], last)
-        return last
+        payload = load_policy_checkpoint(last, map_location)
+        check_resume_config(cfg, payload["config"], last)
+        return last, payload
     if cfg.resume is True:
         raise FileNotFoundError(f"resume=true but there is no checkpoint to continue at {last}; "
                                 "resume=auto starts a fresh run when there is none")
@@ -110,7 +121,7 @@ def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
         raise FileExistsError(f"{run_dir} holds {', '.join(stale)} of a run that stopped before its first checkpoint "
                               "(nothing to resume): remove them or choose another run_name, so the logs of two runs "
                               "do not mix")
-    return None
+    return None, None
 
 
 #: config sections a continued run keeps: what it trains on (``seed``: its scenario stream, ``env``,
@@ -178,8 +189,7 @@ class PolicyTrainer:
 
         cfg, ppo = self.cfg, self.cfg.ppo
         check_collector(cfg)  # before anything is built: ray installed, enough CPU cores
-        last = check_run_dir(cfg, self.run_dir)
-        payload = None if last is None else load_policy_checkpoint(last, cfg.device)
+        last, payload = resume_point(cfg, self.run_dir, cfg.device)  # loaded once, checked before any work
         if cfg.torch_threads:
             torch.set_num_threads(cfg.torch_threads)
         self._seed_everything(cfg.seed)
