@@ -18,11 +18,12 @@ from prism_rl.keys import (
     AGENTS_VALID,
     AGENTS_VELOCITY,
 )
+from prism_rl.transforms._common import BACKENDS
 from prism_rl.transforms.confidence import StyleConfidence
 from prism_rl.transforms.history import TrajectoryHistory
 from prism_rl.transforms.style import StyleEncoder
 
-__all__ = ["HISTORY_OUTPUTS", "StyleConfidence", "StyleEncoder", "TrajectoryHistory", "prism_transforms"]
+__all__ = ["BACKENDS", "HISTORY_OUTPUTS", "StyleConfidence", "StyleEncoder", "TrajectoryHistory", "prism_transforms"]
 
 #: ``prism_transforms(history_output=...)``: when ``("prism", "history")`` is computed.
 HISTORY_OUTPUTS = ("every_step", "when_encoding")
@@ -48,6 +49,7 @@ def prism_transforms(
     min_speed: float = 1e-3,
     reset_key: NestedKey | None = None,
     history_output: str = "every_step",
+    backend: str = "auto",
 ) -> Compose:
     """``Compose(TrajectoryHistory, StyleEncoder, StyleConfidence)`` with consistent keys.
 
@@ -69,6 +71,10 @@ def prism_transforms(
             ``alpha`` and the history mask are the same, bit for bit, at a fraction of the
             per-step cost (the history is what the transforms compute most of, and the policy
             never reads it). Training uses ``"when_encoding"`` (``conf/train.yaml``).
+        backend: passed to all three: ``"auto"`` (default) runs their per-step bookkeeping as
+            compiled CPU kernels when the state is a float32 / float64 CPU tensor, the torch code
+            otherwise; ``"torch"`` or ``"numba"`` forces one (``BACKENDS``). Outputs agree to
+            float rounding; the encoder always runs in torch.
 
     Outputs use the :mod:`prism_rl.keys` ``PRISM_*`` keys.
 
@@ -101,10 +107,11 @@ def prism_transforms(
         min_speed=min_speed,
         reset_key=reset_key,
         encode_every=every if history_output == "when_encoding" else None,
+        backend=backend,
     )
     style = StyleEncoder(encoder, every=every, gate_radius=gate_radius, robot_index=robot_index,
-                         encoder_dtype=encoder_dtype, reset_key=reset_key)
-    confidence = StyleConfidence(beta=beta, gamma=gamma, reset_key=reset_key)
+                         encoder_dtype=encoder_dtype, reset_key=reset_key, backend=backend)
+    confidence = StyleConfidence(beta=beta, gamma=gamma, reset_key=reset_key, backend=backend)
     if history_output == "when_encoding":
         # the history (and which rows hold one) passes from TrajectoryHistory to StyleEncoder only
         return Compose(history, style, confidence, ExcludeTransform(history.history_key, history.written_key))

@@ -10,7 +10,19 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
-__all__ = ["StatefulTransform", "check_positive", "encoder_due", "format_key"]
+__all__ = ["BACKENDS", "StatefulTransform", "as_numpy", "check_positive", "encoder_due", "format_key"]
+
+#: ``backend=`` of the PRISM transforms: ``"auto"`` runs the compiled CPU kernels
+#: (:mod:`prism_rl.transforms._kernels`) when the state is a float32 / float64 CPU tensor and the
+#: torch code otherwise; ``"torch"`` always the torch code; ``"numba"`` always the kernels (an error
+#: where they cannot run).
+BACKENDS = ("auto", "torch", "numba")
+_KERNEL_DTYPES = (torch.float32, torch.float64)
+
+
+def as_numpy(x: torch.Tensor):
+    """A numpy view of the CPU tensor ``x`` (shares memory; contiguous input gives a C array)."""
+    return x.detach().numpy()
 
 
 def format_key(key: NestedKey) -> str:
@@ -41,7 +53,12 @@ class StatefulTransform(Transform):
 
     _state_names: tuple[str, ...] = ()
 
-    def __init__(self, in_keys: Sequence[NestedKey], out_keys: Sequence[NestedKey], reset_key):
+    def __init__(self, in_keys: Sequence[NestedKey], out_keys: Sequence[NestedKey], reset_key,
+                 backend: str = "auto"):
+        if backend not in BACKENDS:
+            raise ValueError(
+                f"{type(self).__name__}: backend={backend!r} unknown; allowed: {', '.join(BACKENDS)}")
+        self.backend = backend
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
         for name in self._state_names:
             self.register_buffer(name, None, persistent=False)
@@ -77,6 +94,17 @@ class StatefulTransform(Transform):
             ) from None
 
     # ------------------------------------------------------------------------ state
+    def _use_kernels(self, state: torch.Tensor) -> bool:
+        """Whether this update runs the compiled kernels on ``state`` (a float state tensor)."""
+        if self.backend == "torch":
+            return False
+        ok = state.device.type == "cpu" and state.dtype in _KERNEL_DTYPES
+        if not ok and self.backend == "numba":
+            raise ValueError(
+                f"{type(self).__name__}: backend='numba' runs on float32 / float64 CPU tensors only, "
+                f"the state is {state.dtype} on {state.device}; use backend='auto' or 'torch'")
+        return ok
+
     def _ensure_state(self, data: TensorDictBase, batch_shape: torch.Size, full_reset: bool) -> None:
         if self._batch_shape is None or (full_reset and self._batch_shape != batch_shape):
             self._batch_shape = torch.Size(batch_shape)

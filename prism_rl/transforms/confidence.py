@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Bounded, Composite, Unbounded
 
 from prism_rl.keys import PRISM_ALPHA, PRISM_FRESH, PRISM_HISTORY_MASK, PRISM_Z, PRISM_Z_RAW
-from prism_rl.transforms._common import StatefulTransform, check_positive, format_key
+from prism_rl.transforms._kernels import confidence_step
+from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, format_key
 
 __all__ = ["StyleConfidence"]
 
@@ -39,6 +41,7 @@ class StyleConfidence(StatefulTransform):
         z_raw_key, fresh_key, mask_key: inputs (``mask_key=None``: only resets restart a target).
         z_key, alpha_key: outputs.
         reset_key: the reset entry to read; default: the parent env's reset keys.
+        backend: ``"auto"``, ``"torch"`` or ``"numba"``, as :class:`TrajectoryHistory`'s.
 
     Examples:
         >>> import math
@@ -61,6 +64,7 @@ class StyleConfidence(StatefulTransform):
         z_key: NestedKey = PRISM_Z,
         alpha_key: NestedKey = PRISM_ALPHA,
         reset_key: NestedKey | None = None,
+        backend: str = "auto",
     ):
         owner = type(self).__name__
         try:
@@ -76,7 +80,8 @@ class StyleConfidence(StatefulTransform):
         self.mask_key = None if mask_key is None else unravel_key(mask_key)
         self.z_key = unravel_key(z_key)
         self.alpha_key = unravel_key(alpha_key)
-        super().__init__(list(self._roles().values()), [self.z_key, self.alpha_key], reset_key)
+        super().__init__(list(self._roles().values()), [self.z_key, self.alpha_key], reset_key,
+                         backend)
 
     def _roles(self) -> dict[str, NestedKey]:
         roles = {"z_raw_key": self.z_raw_key, "fresh_key": self.fresh_key}
@@ -139,6 +144,25 @@ class StyleConfidence(StatefulTransform):
                 f"{type(self).__name__}: z_raw_key={format_key(self.z_raw_key)} has shape "
                 f"{list(z_raw.shape)}, the state holds {list(self._z.shape)}"
             )
+        if self._use_kernels(self._z):
+            n = self._seen.numel() // self._seen.shape[-1]
+            a, dim = self._z.shape[-2:]
+            reset = (np.zeros(n, dtype=np.bool_) if reset_mask is None
+                     else as_numpy(reset_mask.reshape(n)))
+            confidence_step(
+                as_numpy(self._z.view(n, a, dim)), as_numpy(self._sigma2.view(n, a)),
+                as_numpy(self._alpha.view(n, a)), as_numpy(self._seen.view(n, a)),
+                as_numpy(z_raw.to(self._z.dtype).reshape(n, a, dim).contiguous()),
+                as_numpy(fresh.reshape(n, a).contiguous()),
+                as_numpy((mask.to(torch.bool) if mask is not None else self._seen[..., None]).reshape(n, a, -1).contiguous()),
+                mask is not None, reset, reset_mask is not None, self.beta, 2.0 * self.gamma**2)
+        else:
+            self._update_torch(z_raw, fresh, mask, reset_mask)
+        data.set(self.z_key, self._z.clone())  # held across steps: hand out copies
+        data.set(self.alpha_key, self._alpha.clone())
+        return data
+
+    def _update_torch(self, z_raw, fresh, mask, reset_mask) -> None:
         if mask is not None and bool(self._seen.any()):
             stale = self._seen & (mask.sum(-1) != mask.shape[-1])  # fewer than T valid frames
             if bool(stale.any()):
@@ -148,9 +172,6 @@ class StyleConfidence(StatefulTransform):
         run = fresh.any(-1)
         if bool(run.any()):
             self._ewma(z_raw[run], fresh[run], run)
-        data.set(self.z_key, self._z.clone())  # held across steps: hand out copies
-        data.set(self.alpha_key, self._alpha.clone())
-        return data
 
     def _ewma(self, zhat: torch.Tensor, fresh: torch.Tensor, run: torch.Tensor) -> None:
         """The paper's updates for the envs flagged by ``run`` (``zhat`` ``[M, A, D]``)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
@@ -16,7 +17,8 @@ from prism_rl.keys import (
     PRISM_HISTORY_MASK,
     PRISM_HISTORY_WRITTEN,
 )
-from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
+from prism_rl.transforms._kernels import history_local, history_push
+from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, encoder_due, format_key
 
 __all__ = ["TrajectoryHistory"]
 
@@ -66,6 +68,12 @@ class TrajectoryHistory(StatefulTransform):
         min_speed: speed (m/s) above which a velocity defines a direction.
         history_key, mask_key: output keys.
         reset_key: the reset entry to read; default: the parent env's reset keys.
+        encode_every: ``None`` (default): write ``history_key`` at every step; an int: only at the
+            steps where :class:`StyleEncoder`'s schedule with ``every=encode_every`` is due, and
+            only those envs' rows (the others zero), marked by ``written_key`` ``[*B]`` bool.
+        backend: ``"auto"`` (default): compiled CPU kernels for float32 / float64 CPU state, the
+            torch code otherwise; ``"torch"``; ``"numba"`` (the kernels or an error). The outputs
+            agree to float rounding (``prism_rl.transforms._common.BACKENDS``).
 
     Examples:
         >>> import torch
@@ -103,7 +111,8 @@ class TrajectoryHistory(StatefulTransform):
         [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.3, 0.0]]
     """
 
-    _state_names = ("_frames", "_valid", "_heading", "_carry", "_ids", "_steps", "_frame_index")
+    _state_names = ("_frames", "_valid", "_heading", "_carry", "_ids", "_steps", "_frame_index",
+                    "_orders")
 
     def __init__(
         self,
@@ -123,6 +132,7 @@ class TrajectoryHistory(StatefulTransform):
         reset_key: NestedKey | None = None,
         encode_every: int | None = None,
         written_key: NestedKey = PRISM_HISTORY_WRITTEN,
+        backend: str = "auto",
     ):
         owner = type(self).__name__
         self.T = check_positive(owner, "T", T, integer=True)
@@ -161,7 +171,7 @@ class TrajectoryHistory(StatefulTransform):
         out_keys = [self.history_key, self.mask_key]
         if self.encode_every is not None:
             out_keys.append(self.written_key)
-        super().__init__(in_keys, out_keys, reset_key)
+        super().__init__(in_keys, out_keys, reset_key, backend)
 
     def _roles(self) -> dict[str, NestedKey]:
         roles = {"position_key": self.position_key, "valid_key": self.valid_key}
@@ -237,35 +247,41 @@ class TrajectoryHistory(StatefulTransform):
         return pos, valid, vel, ids, heading
 
     # ------------------------------------------------------------------- state
-    # State is never handed out (the outputs are new tensors or copies), so it may be updated in
-    # place; ``_ids`` holds the env's own id tensor and is only ever replaced.
+    # The window is a ring over the T axis: all envs step together, so one write position
+    # ``_head`` (the newest frame's index) serves the whole batch and a step writes one frame in
+    # place instead of shifting the window; ``_chronological`` turns ring order back into time
+    # order (oldest first) for the outputs. Frames of invalid slots hold stale values: they are
+    # masked by ``_valid`` where read. State is never handed out (the outputs are new tensors),
+    # so it may be updated in place; ``_ids`` holds the env's own id tensor and is only replaced.
     def _allocate(self, data: TensorDictBase) -> None:
         pos = self._get(data, "position_key")
         *batch, a, _ = pos.shape
         t = self.T
         self._slot(a)
         kw = dict(device=pos.device)
-        # world frames [px, py, vx, vy, 1] (all zero on invalid frames: the 1 is the validity)
-        self._frames = torch.zeros(*batch, a, t, 5, dtype=pos.dtype, **kw)
+        self._frames = torch.zeros(*batch, a, t, 4, dtype=pos.dtype, **kw)  # world [px, py, vx, vy]
         self._valid = torch.zeros(*batch, a, t, dtype=torch.bool, **kw)
         self._heading = torch.zeros(*batch, t, 2, dtype=pos.dtype, **kw)  # robot axis per frame
         self._carry = torch.zeros(*batch, 2, dtype=pos.dtype, **kw)  # latest known robot axis
         self._ids = torch.full((*batch, a), -1, dtype=torch.int64, **kw)
         self._steps = torch.zeros(batch, dtype=torch.int64, **kw)  # steps since the env's reset
         self._frame_index = torch.arange(t, **kw)
+        # _orders[h]: the ring positions in time order (oldest first) when the newest frame is at h
+        self._orders = (self._frame_index[None, :] + self._frame_index[:, None] + 1) % t
+        self._head = t - 1  # ring position of the newest frame
 
     def _clear(self, mask: torch.Tensor) -> None:
         # the reset frame is pushed by _update right after; nothing else to do here
         return None
 
-    def _new_frame(self, pos, valid, vel, prev_frames, prev_valid, carry, heading, same_robot, r):
-        """The newest frame ``[*, A, 5]`` and the robot axis ``[*, 2]`` at it."""
-        if vel is None:
-            prev_ok = (prev_valid[..., -1] & valid)[..., None]
-            vel = ((pos - prev_frames[..., -1, :2]) / self.dt) * prev_ok
-        valid_f = valid[..., None].to(pos.dtype)
-        frame = torch.cat((pos, vel, torch.ones_like(valid_f)), dim=-1) * valid_f
-        v_robot = frame[..., r, 2:4]
+    def _chronological(self, ring: torch.Tensor, dim: int) -> torch.Tensor:
+        """``ring`` (frames along ``dim`` in ring order) in time order, oldest first: a new tensor."""
+        return ring.index_select(dim, self._orders[self._head])
+
+    def _robot_axis(self, vel, valid, carry, heading, same_robot, r):
+        """The robot axis ``[*, 2]`` at the newest frame: the robot's velocity direction when it moves
+        (``vel`` ``[*, A, 2]``, ``valid`` ``[*, A]``), else the fallback of the class docstring's rules."""
+        v_robot = vel[..., r, :] * valid[..., r, None].to(vel.dtype)
         speed = torch.linalg.vector_norm(v_robot, dim=-1, keepdim=True)
         moving = speed > self.min_speed  # (zero when the robot is invalid)
         if heading is not None:
@@ -274,8 +290,7 @@ class TrajectoryHistory(StatefulTransform):
             fallback = carry * same_robot
         else:
             fallback = carry
-        head = torch.where(moving, v_robot / speed.clamp_min(torch.finfo(speed.dtype).tiny), fallback)
-        return frame, head
+        return torch.where(moving, v_robot / speed.clamp_min(torch.finfo(speed.dtype).tiny), fallback)
 
     def _update(self, data: TensorDictBase, reset_mask: torch.Tensor | None) -> TensorDictBase:
         pos, valid, vel, ids, heading = self._read(data)
@@ -286,27 +301,32 @@ class TrajectoryHistory(StatefulTransform):
                 f"agent slots, the history holds {self._frames.shape[-3]}"
             )
         r = self._slot(a)
+        if self._use_kernels(self._frames):
+            return self._update_kernels(data, reset_mask, pos, valid, vel, ids, heading, r)
         if reset_mask is not None:
             self._push_reset_frame(reset_mask, pos, valid, vel, ids, heading, r)
             self._steps.masked_fill_(reset_mask, 0)
         else:
-            old_valid = self._valid
             same_robot = None
             if ids is not None:
                 ids = ids.to(torch.int64)
                 same_agent = ids == self._ids  # [*B, A]
-                if not bool(same_agent.all()):
-                    old_valid = old_valid & same_agent[..., None]
-                    self._frames = self._frames * same_agent[..., None, None]
+                if not bool(same_agent.all()):  # a slot whose agent changed starts empty
+                    self._valid &= same_agent[..., None]
                     same_robot = same_agent[..., r, None]
                 self._ids = ids
-            frame, head = self._new_frame(pos, valid, vel, self._frames, old_valid, self._carry,
-                                          heading, same_robot, r)
-            self._frames = torch.cat((self._frames[..., 1:, :], frame[..., None, :]), dim=-2)
-            self._valid = torch.cat((old_valid[..., 1:], valid[..., None]), dim=-1)
-            self._heading = torch.cat((self._heading[..., 1:, :], head[..., None, :]), dim=-2)
-            self._carry = head
-            self._steps += 1
+            prev, head = self._head, (self._head + 1) % self.T
+            if vel is None:
+                prev_ok = (self._valid[..., prev] & valid)[..., None]
+                vel = ((pos - self._frames[..., prev, :2]) / self.dt) * prev_ok
+            axis = self._robot_axis(vel, valid, self._carry, heading, same_robot, r)
+            self._head = head
+            self._frames[..., head, :2] = pos
+            self._frames[..., head, 2:] = vel
+            self._valid[..., head] = valid
+            self._heading[..., head, :] = axis
+            self._carry = axis
+            self._steps.add_(1)
         if self.encode_every is None:
             # a new tensor every step (never state): callers may edit it in place
             data.set(self.history_key, self._local(self._frames, self._valid, self._heading, r))
@@ -319,7 +339,48 @@ class TrajectoryHistory(StatefulTransform):
                 history[rows] = self._local(self._frames[rows], self._valid[rows], self._heading[rows], r)
                 data.set(self.history_key, history)
                 data.set(self.written_key, rows)
-        data.set(self.mask_key, self._valid.clone())  # the state is replaced, never edited: a copy for callers
+        data.set(self.mask_key, self._chronological(self._valid, -1))
+        return data
+
+    def _update_kernels(self, data, reset_mask, pos, valid, vel, ids, heading, r) -> TensorDictBase:
+        """:meth:`_update` in two compiled passes (:mod:`prism_rl.transforms._kernels`)."""
+        n = self._steps.numel()
+        a, t = self._valid.shape[-2:]
+        dtype = self._frames.dtype
+        prev = self._head
+        if reset_mask is None:
+            self._head = (prev + 1) % t
+        head = self._head
+
+        def flat(x: torch.Tensor | None, *shape, dtype=None):
+            if x is None:  # an absent input: a stand-in of the same rank and dtype, never read
+                return dummies[len(shape)]
+            return as_numpy(x.to(dtype or x.dtype).reshape(n, *shape).contiguous())
+
+        frames = as_numpy(self._frames.view(n, a, t, 4))
+        dummies = {0: np.zeros(1, dtype=frames.dtype), 1: np.zeros((1, 1), dtype=np.int64),
+                   2: np.zeros((1, 1, 2), dtype=frames.dtype)}
+        valid_state = as_numpy(self._valid.view(n, a, t))
+        heading_state = as_numpy(self._heading.view(n, t, 2))
+        mask = torch.empty(self._valid.shape, dtype=torch.bool)
+        rows = torch.empty(self._steps.shape, dtype=torch.bool)
+        count = history_push(
+            frames, valid_state, heading_state, as_numpy(self._carry.view(n, 2)),
+            as_numpy(self._ids.view(n, a)), as_numpy(self._steps.view(n)),
+            flat(pos, a, 2, dtype=dtype), flat(valid, a), flat(vel, a, 2, dtype=dtype),
+            vel is not None, flat(ids, a, dtype=torch.int64), ids is not None, flat(heading),
+            heading is not None, np.zeros(n, dtype=np.bool_) if reset_mask is None else flat(reset_mask),
+            reset_mask is not None, prev, head, r, self.dt, self.min_speed, torch.finfo(dtype).tiny,
+            0 if self.encode_every is None else self.encode_every,
+            as_numpy(mask.view(n, a, t)), as_numpy(rows.view(n)))
+        if count:
+            history = self._frames.new_zeros(self._frames.shape)
+            history_local(frames, valid_state, heading_state, as_numpy(rows.view(n)), head, r,
+                                   self.min_speed, as_numpy(history.view(n, a, t, 4)))
+            data.set(self.history_key, history)
+            if self.encode_every is not None:
+                data.set(self.written_key, rows)
+        data.set(self.mask_key, mask)
         return data
 
     def _push_reset_frame(self, mask, pos, valid, vel, ids, heading, r) -> None:
@@ -328,34 +389,38 @@ class TrajectoryHistory(StatefulTransform):
         n = int(sel.sum())
         if n == 0:
             return
-        t = self.T
-        frames = torch.zeros((n,) + self._frames.shape[-3:], dtype=pos.dtype, device=pos.device)
-        empty_valid = torch.zeros((n,) + self._valid.shape[-2:], dtype=torch.bool, device=pos.device)
-        v = None if vel is None else vel[sel]
+        head = self._head
+        v = torch.zeros_like(pos[sel]) if vel is None else vel[sel]  # no earlier frame to difference
         h = None if heading is None else heading[sel]
-        carry = torch.zeros(n, 2, dtype=pos.dtype, device=pos.device)
-        frame, head = self._new_frame(pos[sel], valid[sel], v, frames, empty_valid, carry, h, None, r)
-        frames[..., -1, :] = frame
-        valid_sel = empty_valid
-        valid_sel[..., -1] = valid[sel]
-        heading_sel = torch.zeros(n, t, 2, dtype=pos.dtype, device=pos.device)
-        heading_sel[..., -1, :] = head
+        axis = self._robot_axis(v, valid[sel], self._carry.new_zeros(n, 2), h, None, r)
+        frames = self._frames[sel]
+        frames[..., head, :2] = pos[sel]
+        frames[..., head, 2:] = v
+        valid_sel = torch.zeros((n,) + self._valid.shape[-2:], dtype=torch.bool, device=pos.device)
+        valid_sel[..., head] = valid[sel]
+        heading_sel = torch.zeros((n,) + self._heading.shape[-2:], dtype=pos.dtype, device=pos.device)
+        heading_sel[..., head, :] = axis
         self._frames[sel] = frames
         self._valid[sel] = valid_sel
         self._heading[sel] = heading_sel
-        self._carry[sel] = head
+        self._carry[sel] = axis
         if ids is not None:
             state = self._ids.clone()  # may be the env's own tensor: replaced, not edited
             state[sel] = ids.to(torch.int64)[sel]
             self._ids = state
 
     def _local(self, frames, valid, heading, r: int) -> torch.Tensor:
-        """``frames`` ``[*, A, T, 5]`` (world) -> the local-frame history ``[*, A, T, 4]``."""
+        """``frames`` ``[*, A, T, 4]`` (world ``[px, py, vx, vy]``), ``valid`` ``[*, A, T]`` and
+        ``heading`` ``[*, T, 2]``, all in ring order -> the local-frame history ``[*, A, T, 4]`` in
+        time order, zero on invalid frames."""
+        frames = self._chronological(frames, -2)
+        valid = self._chronological(valid, -1)
+        heading = self._chronological(heading, -2)
         t = frames.shape[-2]
         robot_valid = valid[..., r, :]  # [*, T]
         first = robot_valid.to(torch.int8).argmax(-1, keepdim=True)  # first valid frame (0: none)
         has_robot = robot_valid.any(-1, keepdim=True)  # [*, 1]
-        robot = frames[..., r, :, :4]  # [*, T, 4]
+        robot = frames[..., r, :, :]  # [*, T, 4]
         at_first = robot.gather(-2, first[..., None].expand(*first.shape, 4)).squeeze(-2)
         origin = at_first[..., :2] * has_robot
         # 1. the axis stored for the first frame: its velocity direction, else heading_key / the
@@ -373,21 +438,15 @@ class TrajectoryHistory(StatefulTransform):
             fallback = torch.where(later.any(-1, keepdim=True), later_axis, unit_x)
             axis = torch.where(known, axis, fallback)
         axis = axis / torch.linalg.vector_norm(axis, dim=-1, keepdim=True)
-        c, s = axis[..., 0], axis[..., 1]
-        ox, oy = origin[..., 0], origin[..., 1]
-        zero = torch.zeros_like(c)
-        # [px, py, vx, vy, 1] @ affine: rotate by R^T = [[c, s], [-s, c]], shift the position by
-        # -R^T origin on valid frames only (invalid rows are all zero and stay zero)
-        affine = torch.stack((
-            c, -s, zero, zero,
-            s, c, zero, zero,
-            zero, zero, c, -s,
-            zero, zero, s, c,
-            -(c * ox + s * oy), s * ox - c * oy, zero, zero,
-        ), dim=-1).reshape(-1, 5, 4)
-        a = frames.shape[-3]
-        local = torch.bmm(frames.reshape(-1, a * t, 5), affine)
-        return local.reshape(frames.shape[:-1] + (4,))
+        # as complex numbers, position p and velocity v of a frame map to (p - origin) * conj(axis)
+        # and v * conj(axis) (a rotation by -angle(axis)); invalid frames to 0
+        work = frames.dtype if frames.dtype in (torch.float32, torch.float64) else torch.float32
+        pv = torch.view_as_complex(frames.to(work).reshape(*frames.shape[:-1], 2, 2))  # [*, A, T, 2]
+        shift = torch.cat((origin, torch.zeros_like(origin)), -1).to(work).reshape(*origin.shape[:-1], 2, 2)
+        shift = torch.view_as_complex(shift)[..., None, None, :]  # [*, 1, 1, 2]: (origin, 0)
+        scale = torch.view_as_complex(axis.to(work).contiguous()).conj()[..., None, None] * valid  # [*, A, T]
+        local = torch.view_as_real((pv - shift) * scale[..., None])  # [*, A, T, 2, 2]
+        return local.reshape(frames.shape).to(frames.dtype)
 
     # ------------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

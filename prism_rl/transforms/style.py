@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import inspect
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
@@ -12,7 +13,8 @@ from torch import nn
 from torchrl.data import Binary, Composite, Unbounded
 
 from prism_rl.keys import PRISM_FRESH, PRISM_HISTORY, PRISM_HISTORY_MASK, PRISM_HISTORY_WRITTEN, PRISM_Z_RAW
-from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
+from prism_rl.transforms._kernels import style_fresh, style_schedule, style_store
+from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, encoder_due, format_key
 
 __all__ = ["StyleEncoder"]
 
@@ -61,6 +63,8 @@ class StyleEncoder(StatefulTransform):
         written_key: optional input: ``[*B]`` bool, the envs whose history rows were written this
             step (``TrajectoryHistory(encode_every=...)`` writes only the envs due here); when
             present, an env due here without written rows is an error (the two schedules differ).
+        backend: ``"auto"``, ``"torch"`` or ``"numba"``, as :class:`TrajectoryHistory`'s (the
+            schedule, gate and bookkeeping; the encoder itself always runs in torch).
 
     Examples:
         >>> import torch
@@ -87,6 +91,7 @@ class StyleEncoder(StatefulTransform):
         fresh_key: NestedKey = PRISM_FRESH,
         reset_key: NestedKey | None = None,
         written_key: NestedKey = PRISM_HISTORY_WRITTEN,
+        backend: str = "auto",
     ):
         owner = type(self).__name__
         if not isinstance(encoder, nn.Module):
@@ -108,7 +113,8 @@ class StyleEncoder(StatefulTransform):
         self.z_raw_key = unravel_key(z_raw_key)
         self.fresh_key = unravel_key(fresh_key)
         self.written_key = unravel_key(written_key)
-        super().__init__([self.history_key, self.mask_key], [self.z_raw_key, self.fresh_key], reset_key)
+        super().__init__([self.history_key, self.mask_key], [self.z_raw_key, self.fresh_key], reset_key,
+                         backend)
         if encoder_dtype is not None:
             if not isinstance(encoder_dtype, torch.dtype) or not encoder_dtype.is_floating_point:
                 raise ValueError(
@@ -210,6 +216,8 @@ class StyleEncoder(StatefulTransform):
                 f"{type(self).__name__}: {'history_key' if history is not None else 'mask_key'}="
                 f"{format_key(key)} has {mask.shape[-2]} agent slots, the state holds {self._z_raw.shape[-2]}"
             )
+        if self._use_kernels(self._z_raw):
+            return self._update_kernels(data, reset_mask, history, mask)
         self._steps += 1 if reset_mask is None else reset_mask  # a reset call advances only the reset envs
         due = encoder_due(self._steps, t, self.every)
         if reset_mask is not None:
@@ -221,13 +229,7 @@ class StyleEncoder(StatefulTransform):
                 self._z_raw.masked_fill_(stale[..., None], 0.0)
                 self._has &= ~stale
         if bool(due.any()):
-            if history is None:
-                raise KeyError(
-                    f"{type(self).__name__}: history_key={format_key(self.history_key)} not found at a "
-                    f"step where envs are due for an encoder run (every={self.every}, T={t}); a "
-                    "TrajectoryHistory(encode_every=...) writes it only when its own schedule is due: "
-                    "encode_every must equal StyleEncoder(every=...), with the same T"
-                )
+            self._require_history(history, t)
             self._check_written(data, due, t)
             # the due envs only: a full window (T valid frames) and someone within gate_radius
             h, m = history[due], mask[due]
@@ -240,6 +242,43 @@ class StyleEncoder(StatefulTransform):
         data.set(self.z_raw_key, self._z_raw.clone())  # held across steps: hand out copies
         data.set(self.fresh_key, fresh)
         return data
+
+    def _update_kernels(self, data, reset_mask, history, mask) -> TensorDictBase:
+        """:meth:`_update` with the schedule, the gate and the store compiled
+        (:mod:`prism_rl.transforms._kernels`); the encoder call is the same."""
+        n = self._steps.numel()
+        a, t = mask.shape[-2:]
+        z_raw = as_numpy(self._z_raw.view(n, a, self.out_dim))
+        has = as_numpy(self._has.view(n, a))
+        mask_np = as_numpy(mask.reshape(n, a, t).contiguous())
+        due = torch.empty(self._steps.shape, dtype=torch.bool)
+        reset = np.zeros(n, dtype=np.bool_) if reset_mask is None else as_numpy(reset_mask.reshape(n))
+        n_due = style_schedule(as_numpy(self._steps.view(n)), has, z_raw, mask_np, reset,
+                                        reset_mask is not None, self.every, as_numpy(due.view(n)))
+        fresh = torch.zeros(self._has.shape, dtype=torch.bool)
+        if n_due:
+            self._require_history(history, t)
+            self._check_written(data, due, t)
+            history = history.to(self._z_raw.dtype)
+            robot = -1 if self.robot_index is None else self._robot_slot(a)
+            if style_fresh(as_numpy(history.reshape(n, a, t, 4).contiguous()), mask_np,
+                                    as_numpy(due.view(n)), robot, self.gate_radius, as_numpy(fresh.view(n, a))):
+                run = fresh.any(-1)
+                estimate = self._encode(history, mask, fresh, run)
+                style_store(z_raw, has, as_numpy(fresh.view(n, a)), as_numpy(run.view(n)),
+                                     as_numpy(estimate.to(self._z_raw.dtype).contiguous()))
+        data.set(self.z_raw_key, self._z_raw.clone())  # held across steps: hand out copies
+        data.set(self.fresh_key, fresh)
+        return data
+
+    def _require_history(self, history, t: int) -> None:
+        if history is None:
+            raise KeyError(
+                f"{type(self).__name__}: history_key={format_key(self.history_key)} not found at a "
+                f"step where envs are due for an encoder run (every={self.every}, T={t}); a "
+                "TrajectoryHistory(encode_every=...) writes it only when its own schedule is due: "
+                "encode_every must equal StyleEncoder(every=...), with the same T"
+            )
 
     def _check_written(self, data: TensorDictBase, due: torch.Tensor, t: int) -> None:
         """With a history written only for due envs (``TrajectoryHistory(encode_every=...)``), every
@@ -254,7 +293,13 @@ class StyleEncoder(StatefulTransform):
             )
 
     def _estimate(self, history, mask, fresh, run) -> None:
-        """One batched encoder call over the envs flagged by ``run`` ``[*B]``."""
+        """One batched encoder call over the envs flagged by ``run`` ``[*B]``; store its estimates."""
+        estimate = self._encode(history, mask, fresh, run)
+        self._z_raw[run] = torch.where(fresh[run][..., None], estimate.to(self._z_raw.dtype), self._z_raw[run])
+        self._has |= fresh
+
+    def _encode(self, history, mask, fresh, run) -> torch.Tensor:
+        """``[M, A, D]``: the encoder on the ``M`` envs flagged by ``run`` (``fresh`` the targets)."""
         with torch.no_grad():
             if self._pass_targets:
                 estimate = self.encoder(history[run], mask[run], targets=fresh[run])
@@ -266,8 +311,7 @@ class StyleEncoder(StatefulTransform):
                 f"{type(self).__name__}: encoder returned shape {list(estimate.shape)}, expected "
                 f"[M, A, out_dim={self.out_dim}] = {list(expected)} for input {list(history[run].shape)}"
             )
-        self._z_raw[run] = torch.where(fresh[run][..., None], estimate.to(self._z_raw.dtype), self._z_raw[run])
-        self._has |= fresh
+        return estimate
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__

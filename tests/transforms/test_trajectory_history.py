@@ -208,7 +208,7 @@ def test_state_buffers_are_registered_and_lazy():
     env = TransformedEnv(LineCrowdEnv((2,), 3), t)
     env.reset()
     buffers = dict(t.named_buffers())
-    assert buffers["_frames"].shape == (2, 3, 4, 5) and buffers["_valid"].dtype == torch.bool
+    assert buffers["_frames"].shape == (2, 3, 4, 4) and buffers["_valid"].dtype == torch.bool
     assert t.state_dict() == {}  # per-episode state is not checkpointed
 
 
