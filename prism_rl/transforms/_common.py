@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import math
+
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
-__all__ = ["BACKENDS", "StatefulTransform", "as_numpy", "check_positive", "encoder_due", "format_key"]
+__all__ = ["BACKENDS", "StatefulTransform", "check_positive", "encoder_due", "format_key"]
 
 #: ``backend=`` of the PRISM transforms: ``"auto"`` runs the compiled CPU kernels
 #: (:mod:`prism_rl.transforms._kernels`) when the state is a float32 / float64 CPU tensor and the
@@ -20,9 +23,8 @@ BACKENDS = ("auto", "torch", "numba")
 _KERNEL_DTYPES = (torch.float32, torch.float64)
 
 
-def as_numpy(x: torch.Tensor):
-    """A numpy view of the CPU tensor ``x`` (shares memory; contiguous input gives a C array)."""
-    return x.detach().numpy()
+def _numpy(x: torch.Tensor) -> np.ndarray:
+    return (x.detach() if x.requires_grad else x).numpy()
 
 
 def format_key(key: NestedKey) -> str:
@@ -104,6 +106,33 @@ class StatefulTransform(Transform):
                 f"{type(self).__name__}: backend='numba' runs on float32 / float64 CPU tensors only, "
                 f"the state is {state.dtype} on {state.device}; use backend='auto' or 'torch'")
         return ok
+
+    # The kernel path works on numpy views (shared memory) and allocates its outputs with numpy:
+    # next to a simulator step, every torch call costs a few times its cost in a tight loop, so
+    # that path keeps to one kernel call and a handful of numpy operations.
+    def _rows(self, x: torch.Tensor, dtype: torch.dtype | None = None) -> np.ndarray:
+        """The input ``x`` ``[*B, ...]`` as a C-contiguous numpy array ``[N, ...]`` (a view when
+        it is contiguous and already of ``dtype``)."""
+        if dtype is not None and x.dtype != dtype:
+            x = x.to(dtype)
+        arr = _numpy(x)
+        return np.ascontiguousarray(arr.reshape((self._num_rows,) + arr.shape[len(self._batch_shape):]))
+
+    def _state_numpy(self) -> dict[str, np.ndarray]:
+        """``{name: [N, ...] numpy view}`` of the state buffers (rebuilt when a buffer is replaced,
+        e.g. by ``.to()``)."""
+        ptrs = tuple(getattr(self, k).data_ptr() for k in self._state_names)
+        if self.__dict__.get("_np_ptrs") != ptrs:
+            nb = len(self._batch_shape)
+            self._num_rows = math.prod(self._batch_shape)
+            self._np_state = {k: _numpy(v).reshape((self._num_rows,) + v.shape[nb:])
+                              for k in self._state_names if (v := getattr(self, k)).shape[:nb] == self._batch_shape}
+            self._np_ptrs = ptrs
+        return self._np_state
+
+    def _output(self, arr: np.ndarray) -> torch.Tensor:
+        """A new tensor ``[*B, ...]`` on the numpy array ``arr`` ``[N, ...]`` (shares its memory)."""
+        return torch.from_numpy(arr.reshape(tuple(self._batch_shape) + arr.shape[1:]))
 
     def _ensure_state(self, data: TensorDictBase, batch_shape: torch.Size, full_reset: bool) -> None:
         if self._batch_shape is None or (full_reset and self._batch_shape != batch_shape):

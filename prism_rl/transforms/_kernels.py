@@ -107,9 +107,12 @@ def history_push(frames, valid, heading, carry, ids_state, steps, pos, valid_in,
             heading[n, head, 1] = ay
             carry[n, 0] = ax
             carry[n, 1] = ay
+        split = t - 1 - head  # time order: ring positions head + 1 .. t - 1, then 0 .. head
         for a in range(n_agents):
-            for j in range(t):
-                mask_out[n, a, j] = valid[n, a, _ring(head, j, t)]
+            for j in range(split):
+                mask_out[n, a, j] = valid[n, a, head + 1 + j]
+            for j in range(split, t):
+                mask_out[n, a, j] = valid[n, a, j - split]
         row = encode_every < 1 or (_due(steps[n], t, encode_every) and (not is_reset or reset[n]))
         rows_out[n] = row
         rows += row
@@ -159,7 +162,9 @@ def history_local(frames, valid, heading, rows, head, r, min_speed, out):
         s = ay / norm
         for a in range(n_agents):
             for j in range(t):
-                k = _ring(head, j, t)
+                k = head + 1 + j
+                if k >= t:
+                    k -= t
                 if valid[n, a, k]:
                     x = frames[n, a, k, 0] - ox
                     y = frames[n, a, k, 1] - oy
@@ -182,14 +187,20 @@ def _full(mask, n, a):
 
 @numba.njit(cache=True)
 def style_schedule(steps, has, z_raw, mask, reset, is_reset, every, due_out):
-    """:class:`StyleEncoder`'s schedule: advance ``steps`` ``[N]`` (a reset call: the reset envs
-    only), write the envs due for an encoder run to ``due_out`` ``[N]`` and drop the held estimates
+    """:class:`StyleEncoder`'s schedule: advance ``steps`` ``[N]`` (a reset call: restart the reset
+    envs at step 0 with no held estimate, leave the others), write the envs due for an encoder run to ``due_out`` ``[N]`` and drop the held estimates
     (``z_raw`` ``[N, A, D]``, ``has`` ``[N, A]``) of targets whose history ``mask`` ``[N, A, T]``
     lost its full window. Returns the number of due envs."""
     n_env, n_agents, t = mask.shape
     due = 0
     for n in range(n_env):
-        if not is_reset or reset[n]:
+        if is_reset and reset[n]:  # the episode restarts: its reset frame is step 0
+            steps[n] = 0
+            for a in range(n_agents):
+                has[n, a] = False
+                for k in range(z_raw.shape[2]):
+                    z_raw[n, a, k] = 0.0
+        elif not is_reset:
             steps[n] += 1
         d = _due(steps[n], t, every) and (not is_reset or reset[n])
         due_out[n] = d
@@ -248,14 +259,14 @@ def style_store(z_raw, has, fresh, run, estimate):
 @numba.njit(cache=True)
 def confidence_step(z, sigma2, alpha, seen, z_raw, fresh, mask, has_mask, reset, is_reset, beta,
                     two_gamma2):
-    """:class:`StyleConfidence`'s update: restart the targets whose window is no longer full (with
-    ``has_mask``), then the EWMA and RBF confidence of each fresh target (a reset call: only the
+    """:class:`StyleConfidence`'s update: restart the targets of reset envs (a reset call) and those
+    whose window is no longer full (with ``has_mask``), then the EWMA and RBF confidence of each fresh target (a reset call: only the
     reset envs' targets). State ``z`` ``[N, A, D]``, ``sigma2`` / ``alpha`` / ``seen`` ``[N, A]``;
     inputs ``z_raw`` ``[N, A, D]``, ``fresh`` ``[N, A]``, ``mask`` ``[N, A, T]``, ``reset`` ``[N]``."""
     n_env, n_agents, dim = z.shape
     for n in range(n_env):
         for a in range(n_agents):
-            if has_mask and seen[n, a] and not _full(mask, n, a):
+            if (is_reset and reset[n]) or (has_mask and seen[n, a] and not _full(mask, n, a)):
                 seen[n, a] = False
                 sigma2[n, a] = 0.0
                 alpha[n, a] = 0.0

@@ -10,7 +10,7 @@ from torchrl.data import Bounded, Composite, Unbounded
 
 from prism_rl.keys import PRISM_ALPHA, PRISM_FRESH, PRISM_HISTORY_MASK, PRISM_Z, PRISM_Z_RAW
 from prism_rl.transforms._kernels import confidence_step
-from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, format_key
+from prism_rl.transforms._common import StatefulTransform, check_positive, format_key
 
 __all__ = ["StyleConfidence"]
 
@@ -127,6 +127,8 @@ class StyleConfidence(StatefulTransform):
         self._seen = torch.zeros(z_raw.shape[:-1], dtype=torch.bool, device=z_raw.device)
 
     def _clear(self, mask: torch.Tensor) -> None:
+        if self._use_kernels(self._z):
+            return  # confidence_step restarts the reset envs' targets
         self._forget(mask[..., None].expand(self._seen.shape))
 
     def _forget(self, targets: torch.Tensor) -> None:
@@ -145,21 +147,19 @@ class StyleConfidence(StatefulTransform):
                 f"{list(z_raw.shape)}, the state holds {list(self._z.shape)}"
             )
         if self._use_kernels(self._z):
-            n = self._seen.numel() // self._seen.shape[-1]
-            a, dim = self._z.shape[-2:]
-            reset = (np.zeros(n, dtype=np.bool_) if reset_mask is None
-                     else as_numpy(reset_mask.reshape(n)))
+            st = self._state_numpy()
+            n = st["_seen"].shape[0]
             confidence_step(
-                as_numpy(self._z.view(n, a, dim)), as_numpy(self._sigma2.view(n, a)),
-                as_numpy(self._alpha.view(n, a)), as_numpy(self._seen.view(n, a)),
-                as_numpy(z_raw.to(self._z.dtype).reshape(n, a, dim).contiguous()),
-                as_numpy(fresh.reshape(n, a).contiguous()),
-                as_numpy((mask.to(torch.bool) if mask is not None else self._seen[..., None]).reshape(n, a, -1).contiguous()),
-                mask is not None, reset, reset_mask is not None, self.beta, 2.0 * self.gamma**2)
+                st["_z"], st["_sigma2"], st["_alpha"], st["_seen"], self._rows(z_raw, self._z.dtype),
+                self._rows(fresh), self._rows(mask if mask is not None else self._seen[..., None], torch.bool),
+                mask is not None, np.zeros(n, np.bool_) if reset_mask is None else self._rows(reset_mask),
+                reset_mask is not None, self.beta, 2.0 * self.gamma**2)
+            z, alpha = self._output(st["_z"].copy()), self._output(st["_alpha"].copy())
         else:
             self._update_torch(z_raw, fresh, mask, reset_mask)
-        data.set(self.z_key, self._z.clone())  # held across steps: hand out copies
-        data.set(self.alpha_key, self._alpha.clone())
+            z, alpha = self._z.clone(), self._alpha.clone()
+        data.set(self.z_key, z)  # held across steps: hand out copies
+        data.set(self.alpha_key, alpha)
         return data
 
     def _update_torch(self, z_raw, fresh, mask, reset_mask) -> None:

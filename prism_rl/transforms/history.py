@@ -18,7 +18,7 @@ from prism_rl.keys import (
     PRISM_HISTORY_WRITTEN,
 )
 from prism_rl.transforms._kernels import history_local, history_push
-from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, encoder_due, format_key
+from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
 
 __all__ = ["TrajectoryHistory"]
 
@@ -344,43 +344,32 @@ class TrajectoryHistory(StatefulTransform):
 
     def _update_kernels(self, data, reset_mask, pos, valid, vel, ids, heading, r) -> TensorDictBase:
         """:meth:`_update` in two compiled passes (:mod:`prism_rl.transforms._kernels`)."""
-        n = self._steps.numel()
-        a, t = self._valid.shape[-2:]
+        st = self._state_numpy()
+        n, a, t, _ = st["_frames"].shape
         dtype = self._frames.dtype
         prev = self._head
         if reset_mask is None:
             self._head = (prev + 1) % t
         head = self._head
-
-        def flat(x: torch.Tensor | None, *shape, dtype=None):
-            if x is None:  # an absent input: a stand-in of the same rank and dtype, never read
-                return dummies[len(shape)]
-            return as_numpy(x.to(dtype or x.dtype).reshape(n, *shape).contiguous())
-
-        frames = as_numpy(self._frames.view(n, a, t, 4))
-        dummies = {0: np.zeros(1, dtype=frames.dtype), 1: np.zeros((1, 1), dtype=np.int64),
-                   2: np.zeros((1, 1, 2), dtype=frames.dtype)}
-        valid_state = as_numpy(self._valid.view(n, a, t))
-        heading_state = as_numpy(self._heading.view(n, t, 2))
-        mask = torch.empty(self._valid.shape, dtype=torch.bool)
-        rows = torch.empty(self._steps.shape, dtype=torch.bool)
+        f = st["_frames"].dtype
+        mask = np.empty((n, a, t), dtype=np.bool_)
+        rows = np.empty(n, dtype=np.bool_)
         count = history_push(
-            frames, valid_state, heading_state, as_numpy(self._carry.view(n, 2)),
-            as_numpy(self._ids.view(n, a)), as_numpy(self._steps.view(n)),
-            flat(pos, a, 2, dtype=dtype), flat(valid, a), flat(vel, a, 2, dtype=dtype),
-            vel is not None, flat(ids, a, dtype=torch.int64), ids is not None, flat(heading),
-            heading is not None, np.zeros(n, dtype=np.bool_) if reset_mask is None else flat(reset_mask),
-            reset_mask is not None, prev, head, r, self.dt, self.min_speed, torch.finfo(dtype).tiny,
-            0 if self.encode_every is None else self.encode_every,
-            as_numpy(mask.view(n, a, t)), as_numpy(rows.view(n)))
+            st["_frames"], st["_valid"], st["_heading"], st["_carry"], st["_ids"], st["_steps"],
+            self._rows(pos, dtype), self._rows(valid),
+            np.zeros((1, 1, 2), f) if vel is None else self._rows(vel, dtype), vel is not None,
+            np.zeros((1, 1), np.int64) if ids is None else self._rows(ids, torch.int64), ids is not None,
+            np.zeros(1, f) if heading is None else self._rows(heading, dtype), heading is not None,
+            np.zeros(n, np.bool_) if reset_mask is None else self._rows(reset_mask), reset_mask is not None,
+            prev, head, r, self.dt, self.min_speed, torch.finfo(dtype).tiny,
+            0 if self.encode_every is None else self.encode_every, mask, rows)
         if count:
-            history = self._frames.new_zeros(self._frames.shape)
-            history_local(frames, valid_state, heading_state, as_numpy(rows.view(n)), head, r,
-                                   self.min_speed, as_numpy(history.view(n, a, t, 4)))
-            data.set(self.history_key, history)
+            history = np.zeros((n, a, t, 4), dtype=f)  # pages of rows not written stay untouched
+            history_local(st["_frames"], st["_valid"], st["_heading"], rows, head, r, self.min_speed, history)
+            data.set(self.history_key, self._output(history))
             if self.encode_every is not None:
-                data.set(self.written_key, rows)
-        data.set(self.mask_key, mask)
+                data.set(self.written_key, self._output(rows))
+        data.set(self.mask_key, self._output(mask))
         return data
 
     def _push_reset_frame(self, mask, pos, valid, vel, ids, heading, r) -> None:

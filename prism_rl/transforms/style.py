@@ -14,7 +14,7 @@ from torchrl.data import Binary, Composite, Unbounded
 
 from prism_rl.keys import PRISM_FRESH, PRISM_HISTORY, PRISM_HISTORY_MASK, PRISM_HISTORY_WRITTEN, PRISM_Z_RAW
 from prism_rl.transforms._kernels import style_fresh, style_schedule, style_store
-from prism_rl.transforms._common import StatefulTransform, as_numpy, check_positive, encoder_due, format_key
+from prism_rl.transforms._common import StatefulTransform, _numpy, check_positive, encoder_due, format_key
 
 __all__ = ["StyleEncoder"]
 
@@ -177,9 +177,12 @@ class StyleEncoder(StatefulTransform):
         dtype = history.dtype if history is not None else self._history_dtype
         self._z_raw = torch.zeros(*batch, a, self.out_dim, dtype=dtype, device=mask.device)
         self._has = torch.zeros(*batch, a, dtype=torch.bool, device=mask.device)  # z_raw != 0
-        self._steps = torch.zeros(batch, dtype=torch.int64, device=mask.device)
+        # steps since the reset: -1 until the first frame (a reset frame or a first step) makes it 0
+        self._steps = torch.full(batch, -1, dtype=torch.int64, device=mask.device)
 
     def _clear(self, mask: torch.Tensor) -> None:
+        if self._use_kernels(self._z_raw):
+            return  # style_schedule clears the reset envs
         # state is updated in place: it is never handed out (the outputs are copies)
         self._z_raw.masked_fill_(mask[..., None, None], 0.0)
         self._has.masked_fill_(mask[..., None], False)
@@ -246,29 +249,30 @@ class StyleEncoder(StatefulTransform):
     def _update_kernels(self, data, reset_mask, history, mask) -> TensorDictBase:
         """:meth:`_update` with the schedule, the gate and the store compiled
         (:mod:`prism_rl.transforms._kernels`); the encoder call is the same."""
-        n = self._steps.numel()
-        a, t = mask.shape[-2:]
-        z_raw = as_numpy(self._z_raw.view(n, a, self.out_dim))
-        has = as_numpy(self._has.view(n, a))
-        mask_np = as_numpy(mask.reshape(n, a, t).contiguous())
-        due = torch.empty(self._steps.shape, dtype=torch.bool)
-        reset = np.zeros(n, dtype=np.bool_) if reset_mask is None else as_numpy(reset_mask.reshape(n))
-        n_due = style_schedule(as_numpy(self._steps.view(n)), has, z_raw, mask_np, reset,
-                                        reset_mask is not None, self.every, as_numpy(due.view(n)))
-        fresh = torch.zeros(self._has.shape, dtype=torch.bool)
+        st = self._state_numpy()
+        n, a, _ = st["_z_raw"].shape
+        t = mask.shape[-1]
+        mask_np = self._rows(mask)
+        due = np.empty(n, dtype=np.bool_)
+        n_due = style_schedule(st["_steps"], st["_has"], st["_z_raw"], mask_np,
+                               np.zeros(n, np.bool_) if reset_mask is None else self._rows(reset_mask),
+                               reset_mask is not None, self.every, due)
+        fresh = np.zeros((n, a), dtype=np.bool_)
         if n_due:
             self._require_history(history, t)
-            self._check_written(data, due, t)
-            history = history.to(self._z_raw.dtype)
+            written = data.get(self.written_key, None)
+            if written is not None and not (self._rows(written, torch.bool) | ~due).all():
+                self._written_error(t)
             robot = -1 if self.robot_index is None else self._robot_slot(a)
-            if style_fresh(as_numpy(history.reshape(n, a, t, 4).contiguous()), mask_np,
-                                    as_numpy(due.view(n)), robot, self.gate_radius, as_numpy(fresh.view(n, a))):
+            history_np = self._rows(history, self._z_raw.dtype)
+            if style_fresh(history_np, mask_np, due, robot, self.gate_radius, fresh):
                 run = fresh.any(-1)
-                estimate = self._encode(history, mask, fresh, run)
-                style_store(z_raw, has, as_numpy(fresh.view(n, a)), as_numpy(run.view(n)),
-                                     as_numpy(estimate.to(self._z_raw.dtype).contiguous()))
-        data.set(self.z_raw_key, self._z_raw.clone())  # held across steps: hand out copies
-        data.set(self.fresh_key, fresh)
+                estimate = self._encode(torch.from_numpy(history_np[run]), torch.from_numpy(mask_np[run]),
+                                        torch.from_numpy(fresh[run]))
+                style_store(st["_z_raw"], st["_has"], fresh, run,
+                            np.ascontiguousarray(_numpy(estimate.to(self._z_raw.dtype))))
+        data.set(self.z_raw_key, self._output(st["_z_raw"].copy()))  # held across steps: hand out copies
+        data.set(self.fresh_key, self._output(fresh))
         return data
 
     def _require_history(self, history, t: int) -> None:
@@ -285,31 +289,35 @@ class StyleEncoder(StatefulTransform):
         env due here must have its rows written."""
         written = data.get(self.written_key, None)
         if written is not None and not bool((written.to(torch.bool) | ~due).all()):
-            raise ValueError(
-                f"{type(self).__name__}: envs due for an encoder run (every={self.every}, "
-                f"T={t}) have no history "
-                f"this step ({format_key(self.written_key)} is False for them): "
-                "TrajectoryHistory(encode_every=...) must equal StyleEncoder(every=...) with the same T"
-            )
+            self._written_error(t)
+
+    def _written_error(self, t: int):
+        raise ValueError(
+            f"{type(self).__name__}: envs due for an encoder run (every={self.every}, "
+            f"T={t}) have no history this step ({format_key(self.written_key)} is False for them): "
+            "TrajectoryHistory(encode_every=...) must equal StyleEncoder(every=...) with the same T"
+        )
 
     def _estimate(self, history, mask, fresh, run) -> None:
         """One batched encoder call over the envs flagged by ``run`` ``[*B]``; store its estimates."""
-        estimate = self._encode(history, mask, fresh, run)
+        estimate = self._encode(history[run], mask[run], fresh[run])
         self._z_raw[run] = torch.where(fresh[run][..., None], estimate.to(self._z_raw.dtype), self._z_raw[run])
         self._has |= fresh
 
-    def _encode(self, history, mask, fresh, run) -> torch.Tensor:
-        """``[M, A, D]``: the encoder on the ``M`` envs flagged by ``run`` (``fresh`` the targets)."""
+    def _encode(self, history, mask, targets) -> torch.Tensor:
+        """``[M, A, D]``: the encoder on the rows of the ``M`` envs that run (``history``
+        ``[M, A, T, 4]``, ``mask`` ``[M, A, T]``; ``targets`` ``[M, A]`` the slots that take a new
+        estimate)."""
         with torch.no_grad():
             if self._pass_targets:
-                estimate = self.encoder(history[run], mask[run], targets=fresh[run])
+                estimate = self.encoder(history, mask, targets=targets)
             else:
-                estimate = self.encoder(history[run], mask[run])
-        expected = (int(run.sum()), history.shape[-3], self.out_dim)
+                estimate = self.encoder(history, mask)
+        expected = (history.shape[0], history.shape[-3], self.out_dim)
         if tuple(estimate.shape) != expected:
             raise ValueError(
                 f"{type(self).__name__}: encoder returned shape {list(estimate.shape)}, expected "
-                f"[M, A, out_dim={self.out_dim}] = {list(expected)} for input {list(history[run].shape)}"
+                f"[M, A, out_dim={self.out_dim}] = {list(expected)} for input {list(history.shape)}"
             )
         return estimate
 
