@@ -28,6 +28,8 @@ import time
 import torch
 from torch import nn
 
+from prism_rl.transforms._common import BACKENDS
+
 __all__ = ["main"]
 
 #: the bars on the 2-core development machine (issue 14; the earlier 70 % of the bare env with the
@@ -88,7 +90,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--warmup", type=int, default=30, help="untimed steps before timing (default 30)")
     p.add_argument("--steps", type=int, default=200, help="timed steps per env (default 200)")
-    p.add_argument("--block", type=int, default=20, help="steps per alternating block (default 20)")
+    p.add_argument("--block", type=int, default=5,
+                   help="steps per alternating block (default 5: short blocks spread this host's speed drifts evenly)")
     p.add_argument("--encoder-repeats", type=int, default=20)
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: leave)")
     p.add_argument("--d-model", type=int, default=None)
@@ -98,6 +101,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="StyleEncoder's encoder_dtype in part (a) (default float32)")
     p.add_argument("--history-output", choices=("when_encoding", "every_step"), default="when_encoding",
                    help="prism_transforms(history_output=...) in part (a) (default when_encoding, as training)")
+    p.add_argument("--backend", choices=BACKENDS, default="auto",
+                   help="prism_transforms(backend=...) in part (a) (default auto: the compiled CPU kernels)")
     p.add_argument("--skip-env", action="store_true", help="only the encoder part, synthetic input")
     return p
 
@@ -175,7 +180,8 @@ def main(argv: list[str] | None = None) -> None:
             if encoder_module is None:
                 return env
             return TransformedEnv(env, prism_transforms(encoder_module, encoder_dtype=dtype,
-                                                        history_output=args.history_output))
+                                                        history_output=args.history_output,
+                                                        backend=args.backend))
 
         envs = [make(), make(_TimedEncoder(encoder, keep=n)), make(_ZeroCostEncoder(encoder.out_dim))]
         timed = envs[1].transform[1].encoder  # StyleEncoder's private copy, cast to dtype, runs
@@ -189,7 +195,7 @@ def main(argv: list[str] | None = None) -> None:
         sps = [n * args.steps / t for t in spent]
         print(f"(a) CrowdNavEnv(num_envs={n}, setting={args.setting!r}), {args.steps} timed steps "
               f"after {args.warmup} warm-up steps, encoder in {args.encoder_dtype}, "
-              f"history_output={args.history_output}")
+              f"history_output={args.history_output}, backend={args.backend}")
         print(f"    bare env:                          {sps[0]:7.0f} env steps/s ({ms[0]:.1f} ms/step)")
         print(f"    + PRISM transforms:                {sps[1]:7.0f} env steps/s ({ms[1]:.1f} ms/step)"
               f"  ratio {sps[1] / sps[0]:6.1%}")

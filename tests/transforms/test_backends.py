@@ -32,10 +32,11 @@ def assert_same(a, b, where: str) -> None:
             assert torch.equal(x, y), f"{where} {key}"
 
 
-def play(make_env, steps: int, resets: dict, **kw) -> None:
+def play(make_env, steps: int, resets: dict, T: int = 5, **kw) -> None:
     """Step a torch-backend and a numba-backend copy of the same env with the same actions;
     ``resets`` maps a step to the envs reset after it."""
-    envs = [TransformedEnv(make_env(), prism_transforms(small_encoder(), every=3, backend=b, **kw))
+    kw = {"every": 3, **kw}
+    envs = [TransformedEnv(make_env(), prism_transforms(small_encoder(T), T=T, backend=b, **kw))
             for b in ("torch", "numba")]
     tds = [env.reset() for env in envs]
     assert_same(*tds, "reset")
@@ -58,6 +59,12 @@ def test_kernels_match_torch_with_resets_and_slot_reuse(batch, history_output):
     mask.view(-1)[::2] = True
     play(lambda: LineCrowdEnv(batch, 5, num_valid=4, respawn_every=4), 24, {9: mask, 15: ~mask},
          T=5, history_output=history_output)
+
+
+@pytest.mark.parametrize("T", [1, 2])
+def test_kernels_match_torch_on_an_unbatched_env_and_the_shortest_windows(T):
+    play(lambda: LineCrowdEnv((), 4, respawn_every=3), 10, {5: torch.tensor(True)}, T=T, every=1,
+         velocity_key=None, history_output="every_step")
 
 
 def test_kernels_match_torch_with_finite_differences_and_heading():
