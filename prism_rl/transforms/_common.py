@@ -123,6 +123,10 @@ class StatefulTransform(Transform):
         e.g. by ``.to()``)."""
         ptrs = tuple(getattr(self, k).data_ptr() for k in self._state_names)
         if self.__dict__.get("_np_ptrs") != ptrs:
+            for k in self._state_names:  # the kernels write through these views: no copies
+                if not getattr(self, k).is_contiguous():
+                    setattr(self, k, getattr(self, k).contiguous())
+            ptrs = tuple(getattr(self, k).data_ptr() for k in self._state_names)
             nb = len(self._batch_shape)
             self._num_rows = math.prod(self._batch_shape)
             self._np_state = {k: _numpy(v).reshape((self._num_rows,) + v.shape[nb:])
@@ -138,6 +142,7 @@ class StatefulTransform(Transform):
         if self._batch_shape is None or (full_reset and self._batch_shape != batch_shape):
             self._batch_shape = torch.Size(batch_shape)
             self._allocate(data)
+            self.__dict__.pop("_np_ptrs", None)  # new state: new numpy views
         elif self._batch_shape != batch_shape:
             raise ValueError(
                 f"{type(self).__name__}: batch shape changed from {list(self._batch_shape)} to "

@@ -252,7 +252,8 @@ class TrajectoryHistory(StatefulTransform):
     # place instead of shifting the window; ``_chronological`` turns ring order back into time
     # order (oldest first) for the outputs. Frames of invalid slots hold stale values: they are
     # masked by ``_valid`` where read. State is never handed out (the outputs are new tensors),
-    # so it may be updated in place; ``_ids`` holds the env's own id tensor and is only replaced.
+    # so it may be updated in place; in the torch code ``_ids`` holds the env's own id tensor and
+    # is only replaced (the kernels copy the ids into their own buffer).
     def _allocate(self, data: TensorDictBase) -> None:
         pos = self._get(data, "position_key")
         *batch, a, _ = pos.shape
