@@ -13,7 +13,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs.transforms import Transform
 
-__all__ = ["BACKENDS", "StatefulTransform", "check_positive", "encoder_due", "format_key"]
+__all__ = ["BACKENDS", "StatefulTransform", "check_positive", "encoder_due", "format_key", "numpy_view"]
 
 #: ``backend=`` of the PRISM transforms: ``"auto"`` runs the compiled CPU kernels
 #: (:mod:`prism_rl.transforms._kernels`) when the state is a float32 / float64 CPU tensor and the
@@ -23,7 +23,8 @@ BACKENDS = ("auto", "torch", "numba")
 _KERNEL_DTYPES = (torch.float32, torch.float64)
 
 
-def _numpy(x: torch.Tensor) -> np.ndarray:
+def numpy_view(x: torch.Tensor) -> np.ndarray:
+    """The CPU tensor ``x`` as a numpy array sharing its memory."""
     return (x.detach() if x.requires_grad else x).numpy()
 
 
@@ -115,7 +116,7 @@ class StatefulTransform(Transform):
         it is contiguous and already of ``dtype``)."""
         if dtype is not None and x.dtype != dtype:
             x = x.to(dtype)
-        arr = _numpy(x)
+        arr = numpy_view(x)
         return np.ascontiguousarray(arr.reshape((self._num_rows,) + arr.shape[len(self._batch_shape):]))
 
     def _state_numpy(self) -> dict[str, np.ndarray]:
@@ -129,7 +130,7 @@ class StatefulTransform(Transform):
             ptrs = tuple(getattr(self, k).data_ptr() for k in self._state_names)
             nb = len(self._batch_shape)
             self._num_rows = math.prod(self._batch_shape)
-            self._np_state = {k: _numpy(v).reshape((self._num_rows,) + v.shape[nb:])
+            self._np_state = {k: numpy_view(v).reshape((self._num_rows,) + v.shape[nb:])
                               for k in self._state_names if (v := getattr(self, k)).shape[:nb] == self._batch_shape}
             self._np_ptrs = ptrs
         return self._np_state

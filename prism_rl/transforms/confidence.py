@@ -9,8 +9,8 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Bounded, Composite, Unbounded
 
 from prism_rl.keys import PRISM_ALPHA, PRISM_FRESH, PRISM_HISTORY_MASK, PRISM_Z, PRISM_Z_RAW
-from prism_rl.transforms._kernels import confidence_step
 from prism_rl.transforms._common import StatefulTransform, check_positive, format_key
+from prism_rl.transforms._kernels import confidence_step
 
 __all__ = ["StyleConfidence"]
 

@@ -17,8 +17,8 @@ from prism_rl.keys import (
     PRISM_HISTORY_MASK,
     PRISM_HISTORY_WRITTEN,
 )
-from prism_rl.transforms._kernels import history_local, history_push
 from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key
+from prism_rl.transforms._kernels import history_local, history_push
 
 __all__ = ["TrajectoryHistory"]
 

@@ -13,8 +13,8 @@ from torch import nn
 from torchrl.data import Binary, Composite, Unbounded
 
 from prism_rl.keys import PRISM_FRESH, PRISM_HISTORY, PRISM_HISTORY_MASK, PRISM_HISTORY_WRITTEN, PRISM_Z_RAW
+from prism_rl.transforms._common import StatefulTransform, check_positive, encoder_due, format_key, numpy_view
 from prism_rl.transforms._kernels import style_fresh, style_schedule, style_store
-from prism_rl.transforms._common import StatefulTransform, _numpy, check_positive, encoder_due, format_key
 
 __all__ = ["StyleEncoder"]
 
@@ -270,7 +270,7 @@ class StyleEncoder(StatefulTransform):
                 estimate = self._encode(torch.from_numpy(history_np[run]), torch.from_numpy(mask_np[run]),
                                         torch.from_numpy(fresh[run]))
                 style_store(st["_z_raw"], st["_has"], fresh, run,
-                            np.ascontiguousarray(_numpy(estimate.to(self._z_raw.dtype))))
+                            np.ascontiguousarray(numpy_view(estimate.to(self._z_raw.dtype))))
         data.set(self.z_raw_key, self._output(st["_z_raw"].copy()))  # held across steps: hand out copies
         data.set(self.fresh_key, self._output(fresh))
         return data
