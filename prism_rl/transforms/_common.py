@@ -52,9 +52,12 @@ class StatefulTransform(Transform):
     ``_clear(mask)`` (``mask`` ``[*B]`` bool: the envs whose episode restarts) and
     ``_update(data, reset_mask)`` (``reset_mask`` None on a step, ``[*B]`` on a reset: only those
     envs take in the reset frame), and describe their inputs by role in ``_roles()``.
+    ``_float_state`` names the float state buffer that decides the backend (:meth:`_kernels`); on
+    the kernel path the kernels restart the reset envs themselves and ``_clear`` is not called.
     """
 
     _state_names: tuple[str, ...] = ()
+    _float_state: str = ""
 
     def __init__(self, in_keys: Sequence[NestedKey], out_keys: Sequence[NestedKey], reset_key,
                  backend: str = "auto"):
@@ -107,6 +110,10 @@ class StatefulTransform(Transform):
                 f"{type(self).__name__}: backend='numba' runs on float32 / float64 CPU tensors only, "
                 f"the state is {state.dtype} on {state.device}; use backend='auto' or 'torch'")
         return ok
+
+    def _kernels(self) -> bool:
+        """Whether this update runs the compiled kernels (decided on ``_float_state``)."""
+        return self._use_kernels(getattr(self, self._float_state))
 
     # The kernel path works on numpy views (shared memory) and allocates its outputs with numpy:
     # next to a simulator step, every torch call costs a few times its cost in a tight loop, so
@@ -192,8 +199,8 @@ class StatefulTransform(Transform):
         if self._batch_shape is None:
             # a step before any reset (e.g. a hand-made tensordict): start from empty state
             self._ensure_state(next_tensordict, batch_shape, full_reset=True)
-            device = self._device_of(next_tensordict)
-            self._clear(torch.ones(batch_shape, dtype=torch.bool, device=device))
+            if not self._kernels():
+                self._clear(torch.ones(batch_shape, dtype=torch.bool, device=self._device_of(next_tensordict)))
         else:
             self._ensure_state(next_tensordict, batch_shape, full_reset=False)
         return self._update(next_tensordict, None)
@@ -203,7 +210,8 @@ class StatefulTransform(Transform):
         mask = self._reset_mask(tensordict, batch_shape).to(self._device_of(tensordict_reset))
         full = bool(mask.all())
         self._ensure_state(tensordict_reset, batch_shape, full_reset=full)
-        self._clear(mask)
+        if not self._kernels():
+            self._clear(mask)
         return self._update(tensordict_reset, mask)
 
     def _reset_on_native_autoreset(

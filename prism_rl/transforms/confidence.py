@@ -52,6 +52,7 @@ class StyleConfidence(StatefulTransform):
     """
 
     _state_names = ("_z", "_sigma2", "_alpha", "_seen")
+    _float_state = "_z"
 
     def __init__(
         self,
@@ -127,8 +128,6 @@ class StyleConfidence(StatefulTransform):
         self._seen = torch.zeros(z_raw.shape[:-1], dtype=torch.bool, device=z_raw.device)
 
     def _clear(self, mask: torch.Tensor) -> None:
-        if self._use_kernels(self._z):
-            return  # confidence_step restarts the reset envs' targets
         self._forget(mask[..., None].expand(self._seen.shape))
 
     def _forget(self, targets: torch.Tensor) -> None:
@@ -146,7 +145,7 @@ class StyleConfidence(StatefulTransform):
                 f"{type(self).__name__}: z_raw_key={format_key(self.z_raw_key)} has shape "
                 f"{list(z_raw.shape)}, the state holds {list(self._z.shape)}"
             )
-        if self._use_kernels(self._z):
+        if self._kernels():
             st = self._state_numpy()
             n = st["_seen"].shape[0]
             confidence_step(

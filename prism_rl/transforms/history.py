@@ -113,6 +113,7 @@ class TrajectoryHistory(StatefulTransform):
 
     _state_names = ("_frames", "_valid", "_heading", "_carry", "_ids", "_steps", "_frame_index",
                     "_orders")
+    _float_state = "_frames"
 
     def __init__(
         self,
@@ -302,7 +303,7 @@ class TrajectoryHistory(StatefulTransform):
                 f"agent slots, the history holds {self._frames.shape[-3]}"
             )
         r = self._slot(a)
-        if self._use_kernels(self._frames):
+        if self._kernels():
             return self._update_kernels(data, reset_mask, pos, valid, vel, ids, heading, r)
         if reset_mask is not None:
             self._push_reset_frame(reset_mask, pos, valid, vel, ids, heading, r)

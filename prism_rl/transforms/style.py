@@ -76,6 +76,7 @@ class StyleEncoder(StatefulTransform):
     """
 
     _state_names = ("_z_raw", "_has", "_steps")
+    _float_state = "_z_raw"
 
     def __init__(
         self,
@@ -181,8 +182,6 @@ class StyleEncoder(StatefulTransform):
         self._steps = torch.full(batch, -1, dtype=torch.int64, device=mask.device)
 
     def _clear(self, mask: torch.Tensor) -> None:
-        if self._use_kernels(self._z_raw):
-            return  # style_schedule clears the reset envs
         # state is updated in place: it is never handed out (the outputs are copies)
         self._z_raw.masked_fill_(mask[..., None, None], 0.0)
         self._has.masked_fill_(mask[..., None], False)
@@ -219,7 +218,7 @@ class StyleEncoder(StatefulTransform):
                 f"{type(self).__name__}: {'history_key' if history is not None else 'mask_key'}="
                 f"{format_key(key)} has {mask.shape[-2]} agent slots, the state holds {self._z_raw.shape[-2]}"
             )
-        if self._use_kernels(self._z_raw):
+        if self._kernels():
             return self._update_kernels(data, reset_mask, history, mask)
         self._steps += 1 if reset_mask is None else reset_mask  # a reset call advances only the reset envs
         due = encoder_due(self._steps, t, self.every)
