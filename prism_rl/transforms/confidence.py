@@ -150,7 +150,7 @@ class StyleConfidence(StatefulTransform):
             n = st["_seen"].shape[0]
             confidence_step(
                 st["_z"], st["_sigma2"], st["_alpha"], st["_seen"], self._rows(z_raw, self._z.dtype),
-                self._rows(fresh), self._rows(mask if mask is not None else self._seen[..., None], torch.bool),
+                self._rows(fresh), np.zeros((1, 1, 1), np.bool_) if mask is None else self._rows(mask, torch.bool),
                 mask is not None, np.zeros(n, np.bool_) if reset_mask is None else self._rows(reset_mask),
                 reset_mask is not None, self.beta, 2.0 * self.gamma**2)
             z, alpha = self._output(st["_z"].copy()), self._output(st["_alpha"].copy())

@@ -259,9 +259,7 @@ class StyleEncoder(StatefulTransform):
         fresh = np.zeros((n, a), dtype=np.bool_)
         if n_due:
             self._require_history(history, t)
-            written = data.get(self.written_key, None)
-            if written is not None and not (self._rows(written, torch.bool) | ~due).all():
-                self._written_error(t)
+            self._check_written(data, due, t)
             robot = -1 if self.robot_index is None else self._robot_slot(a)
             history_np = self._rows(history, self._z_raw.dtype)
             if style_fresh(history_np, mask_np, due, robot, self.gate_radius, fresh):
@@ -283,19 +281,23 @@ class StyleEncoder(StatefulTransform):
                 "encode_every must equal StyleEncoder(every=...), with the same T"
             )
 
-    def _check_written(self, data: TensorDictBase, due: torch.Tensor, t: int) -> None:
+    def _check_written(self, data: TensorDictBase, due, t: int) -> None:
         """With a history written only for due envs (``TrajectoryHistory(encode_every=...)``), every
-        env due here must have its rows written."""
+        env due here must have its rows written (``due``: ``[*B]`` tensor, or ``[N]`` numpy on the
+        kernel path)."""
         written = data.get(self.written_key, None)
-        if written is not None and not bool((written.to(torch.bool) | ~due).all()):
-            self._written_error(t)
-
-    def _written_error(self, t: int):
-        raise ValueError(
-            f"{type(self).__name__}: envs due for an encoder run (every={self.every}, "
-            f"T={t}) have no history this step ({format_key(self.written_key)} is False for them): "
-            "TrajectoryHistory(encode_every=...) must equal StyleEncoder(every=...) with the same T"
-        )
+        if written is None:
+            return
+        if isinstance(due, np.ndarray):
+            ok = (self._rows(written, torch.bool) | ~due).all()
+        else:
+            ok = bool((written.to(torch.bool) | ~due).all())
+        if not ok:
+            raise ValueError(
+                f"{type(self).__name__}: envs due for an encoder run (every={self.every}, "
+                f"T={t}) have no history this step ({format_key(self.written_key)} is False for them): "
+                "TrajectoryHistory(encode_every=...) must equal StyleEncoder(every=...) with the same T"
+            )
 
     def _estimate(self, history, mask, fresh, run) -> None:
         """One batched encoder call over the envs flagged by ``run`` ``[*B]``; store its estimates."""
