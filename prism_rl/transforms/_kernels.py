@@ -19,8 +19,10 @@ import numpy as np
 
 @numba.njit(cache=True, inline="always")
 def _ring(head, j, t):
-    """Ring position of the ``j``-th frame in time order (0: oldest) when the newest is at ``head``."""
-    return (head + 1 + j) % t
+    """Ring position of the ``j``-th frame in time order (0: oldest) when the newest is at ``head``
+    (``0 <= j, head < t``: no modulo needed)."""
+    k = head + 1 + j
+    return k - t if k >= t else k
 
 
 @numba.njit(cache=True, inline="always")
@@ -107,12 +109,9 @@ def history_push(frames, valid, heading, carry, ids_state, steps, pos, valid_in,
             heading[n, head, 1] = ay
             carry[n, 0] = ax
             carry[n, 1] = ay
-        split = t - 1 - head  # time order: ring positions head + 1 .. t - 1, then 0 .. head
         for a in range(n_agents):
-            for j in range(split):
-                mask_out[n, a, j] = valid[n, a, head + 1 + j]
-            for j in range(split, t):
-                mask_out[n, a, j] = valid[n, a, j - split]
+            for j in range(t):
+                mask_out[n, a, j] = valid[n, a, _ring(head, j, t)]
         row = encode_every < 1 or (_due(steps[n], t, encode_every) and (not is_reset or reset[n]))
         rows_out[n] = row
         rows += row
@@ -162,9 +161,7 @@ def history_local(frames, valid, heading, rows, head, r, min_speed, out):
         s = ay / norm
         for a in range(n_agents):
             for j in range(t):
-                k = head + 1 + j
-                if k >= t:
-                    k -= t
+                k = _ring(head, j, t)
                 if valid[n, a, k]:
                     x = frames[n, a, k, 0] - ox
                     y = frames[n, a, k, 1] - oy
