@@ -1,6 +1,7 @@
 """A single-arena gymnasium env for users of other RL libraries: ``gymnasium.make("prism_rl/CrowdNav-v0")``.
 
-``import prism_rl`` registers the id (or use ``gymnasium.make("prism_rl:prism_rl/CrowdNav-v0")``).
+``import gymnasium, prism_rl`` registers the id (gymnasium first: the core package never imports it),
+and so does importing this module: ``gymnasium.make("prism_rl.gym_env:prism_rl/CrowdNav-v0")`` in any order.
 Observations are a ``Dict`` with the policy keys of :mod:`prism_rl.keys` (``robot``,
 ``robot_velocity``, ``humans``, ``human_mask``, ``human_slot``, ``lidar``). ``info`` holds the
 episode statistics (:data:`prism_rl.keys.EPISODE_STATS`: running values, final when the episode
@@ -22,10 +23,11 @@ from gymnasium import spaces
 
 from prism_rl.sim import Scenario, World, make_config, sample_scenario
 
-from prism_rl import keys
+from prism_rl import _register_gymnasium, keys
 
 _POLICY_KEYS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar")
-_PRIVILEGED_KEYS = ("agents_position", "agents_velocity", "agents_valid", "agents_id", "agents_stiffness")
+_PRIVILEGED_KEYS = ("agents_position", "agents_velocity", "agents_valid", "agents_id", "agents_stiffness",
+                    "agents_sees_robot")
 #: the value of ``agents_stiffness`` in the robot's and the padding slots
 NO_STIFFNESS = -1.0
 
@@ -38,7 +40,7 @@ class CrowdNavGymEnv(gymnasium.Env):
         scenarios: optional list of :class:`~prism_rl.sim.Scenario` replayed in order.
         render_mode: ``"rgb_array"`` for top-down PyBullet images, or None.
         privileged_info: also put the per-agent ground truth (positions, velocities, ids, true
-            stiffness mu) in ``info``; off by default, since a policy must not read it.
+            stiffness mu, who sees the robot) in ``info``; off by default, since a policy must not read it.
         **overrides: :class:`~prism_rl.sim.SimConfig` fields.
 
     Scenarios are drawn from ``self.np_random`` (gymnasium's generator: ``reset(seed=s)`` makes
@@ -126,3 +128,7 @@ class CrowdNavGymEnv(gymnasium.Env):
 
     def close(self):
         self.world.close()
+
+
+# importing this module registers the id: gymnasium.make("prism_rl.gym_env:prism_rl/CrowdNav-v0") in any order
+_register_gymnasium()

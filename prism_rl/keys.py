@@ -15,6 +15,8 @@ Observation (what a policy may read):
 - ``OBS_HUMAN_MASK`` ``[N, K]`` bool: the row holds a present and visible human.
 - ``OBS_HUMAN_SLOT`` ``[N, K]`` int64: the ``agents`` slot (1..K) of each row, -1 for padding rows.
 - ``OBS_LIDAR`` ``[N, R]``: ranges in metres (walls and furniture only).
+- ``OBS_TIME_LEFT`` ``[N, 1]``: the share of the episode's time limit still left (1 at reset, 0 at
+  the timeout).
 
 Ground truth for PRISM (per agent slot, robot in slot 0):
 
@@ -23,6 +25,8 @@ Ground truth for PRISM (per agent slot, robot in slot 0):
   ``AGENTS_ID`` ``[N, A]`` int64, stable within an episode, new for every episode, -1 for padding
   (episodes are counted from the last seeding, so a re-seeded env replays the same ids).
 - ``AGENTS_STIFFNESS`` ``[N, A]`` float: privileged mu (NaN for the robot and padding).
+- ``AGENTS_SEES_ROBOT`` ``[N, A]`` bool: privileged, the human reacts to the robot
+  (``Scenario.human_sees_robot``; False for the robot and padding).
 
 Episode statistics ``("episode", name)`` ``[N, 1]`` (running values; final when ``done``):
 see :data:`EPISODE_STATS`.
@@ -42,6 +46,7 @@ OBS_HUMANS = (OBSERVATION, "humans")
 OBS_HUMAN_MASK = (OBSERVATION, "human_mask")
 OBS_HUMAN_SLOT = (OBSERVATION, "human_slot")
 OBS_LIDAR = (OBSERVATION, "lidar")
+OBS_TIME_LEFT = (OBSERVATION, "time_left")
 
 AGENTS = "agents"
 AGENTS_POSITION = (AGENTS, "position")
@@ -49,6 +54,7 @@ AGENTS_VELOCITY = (AGENTS, "velocity")
 AGENTS_VALID = (AGENTS, "valid")
 AGENTS_ID = (AGENTS, "id")
 AGENTS_STIFFNESS = (AGENTS, "stiffness")
+AGENTS_SEES_ROBOT = (AGENTS, "sees_robot")
 
 ACTION = "action"
 REWARD = "reward"

@@ -1,7 +1,7 @@
 # HEIGHT actor-critic (prism_rl.models.height.HeightConfig); REFERENCE section 2.
-# policy=height is the geometry-only baseline; prism.yaml and oracle.yaml extend this file and change
-# only `variant`, so the three networks are identical apart from the per-human input row.
-variant: height            # height | prism | oracle
+# policy=height is the geometry-only baseline; prism.yaml, oracle.yaml, oracle_vis.yaml and vis.yaml extend
+# this file and change only `variant`, so the networks are identical apart from the per-human input row.
+variant: height            # height | prism | oracle | oracle_vis | vis
 action_head: discrete      # discrete: Categorical(num_actions) over HEIGHT's (dv, dw) increments | continuous: TanhNormal
 num_actions: 9
 continuous_low: [-0.5, -1.0]   # fallback (v m/s, omega rad/s) bounds when the env gives no bounded spec
@@ -30,3 +30,10 @@ critic_cells: [256, 256]
 init_gain: 1.4142135623730951   # sqrt(2), orthogonal init of the heads' hidden layers
 actor_out_gain: 0.01            # near-uniform initial policy
 critic_out_gain: 1.0
+input_scaling: none        # none: metres, m/s and mu as they are | standard: every input column on one scale
+position_scale: 3.0        # standard: metres that map to 1 (relative positions, goal offset and distance)
+velocity_scale: 0.5        # standard: m/s that map to 1 (the robot's and the humans' top speed)
+turn_scale: 1.0            # standard: rad/s that map to 1 (the robot's top turn rate)
+stiffness_mean: 0.5        # standard: mu -> (mu - mean) / std (mean and std of mu ~ U[0, 1])
+stiffness_std: 0.2887
+time_input: false          # true: the share of the time limit left joins the robot node (time-aware policy)

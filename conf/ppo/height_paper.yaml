@@ -18,3 +18,5 @@ gamma: 0.99
 lmbda: 0.95
 normalize_advantage: true     # standardised over the whole batch, as HEIGHT does
 value_estimate: collected  # collected: values from the collection pass (exact, cheap) | recompute: GAE.for_recurrent re-runs the critic
+time_limit: bootstrap      # bootstrap: a timeout is cut off and bootstrapped | terminal: a timeout ends the task (HEIGHT)
+reward_scaling: false      # true: rewards divided by a running std of the discounted return

@@ -18,8 +18,8 @@ from prism_rl import keys
 from prism_rl.sim import Scenario, SimConfig, World, make_config, sample_scenario
 from prism_rl.validation import ConfigError
 
-_OBS_FIELDS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar")
-_AGENT_FIELDS = ("position", "velocity", "valid", "id", "stiffness")
+_OBS_FIELDS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar", "time_left")
+_AGENT_FIELDS = ("position", "velocity", "valid", "id", "stiffness", "sees_robot")
 
 
 class CrowdNavEnv(EnvBase):
@@ -103,6 +103,7 @@ class CrowdNavEnv(EnvBase):
             human_mask=Binary(n=k, shape=(n, k), dtype=torch.bool, device=dev),
             human_slot=Bounded(low=-1, high=k, shape=(n, k), dtype=torch.int64, device=dev),
             lidar=Bounded(low=0.0, high=cfg.lidar_range, shape=(n, r), dtype=f32, device=dev),
+            time_left=Bounded(low=0.0, high=1.0, shape=(n, 1), dtype=f32, device=dev),
             shape=(n,), device=dev,
         )
         agents = Composite(
@@ -111,6 +112,7 @@ class CrowdNavEnv(EnvBase):
             valid=Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev),
             id=Unbounded(shape=(n, a), dtype=torch.int64, device=dev),
             stiffness=Unbounded(shape=(n, a), dtype=f32, device=dev),
+            sees_robot=Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev),
             shape=(n,), device=dev,
         )
         episode = Composite(
@@ -170,12 +172,14 @@ class CrowdNavEnv(EnvBase):
         observation = {name: t(obs[name]) for name in ("robot", "robot_velocity", "humans", "lidar")}
         observation["human_mask"] = t(obs["human_mask"], torch.bool)
         observation["human_slot"] = t(obs["human_slot"], torch.int64)
+        observation["time_left"] = t(obs["time_left"][:, None])
         agents = {
             "position": t(obs["agents_position"]),
             "velocity": t(obs["agents_velocity"]),
             "valid": t(obs["agents_valid"], torch.bool),
             "id": t(obs["agents_id"], torch.int64),
             "stiffness": t(obs["agents_stiffness"]),
+            "sees_robot": t(obs["agents_sees_robot"], torch.bool),
         }
         episode = {name: t(obs[name][:, None], torch.bool) for name in keys.EPISODE_OUTCOMES}
         episode |= {name: t(obs[name][:, None]) for name in keys.EPISODE_METRICS}

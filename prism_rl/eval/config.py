@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, check_name, from_mapping
+from prism_rl.models.height import VARIANTS
 
 __all__ = [
     "POLICY_SOURCES",
@@ -32,7 +33,7 @@ __all__ = [
 ]
 
 #: Policies restored from a ``prism-train`` checkpoint (``variant`` in ``conf/evaluate.yaml``).
-CHECKPOINT_VARIANTS = ("height", "prism", "oracle")
+CHECKPOINT_VARIANTS = VARIANTS  # every policy variant of prism_rl.models.height
 #: Checkpoint-free reference policies: uniform random actions, and a scripted goal seeker that
 #: ignores humans and furniture (a sanity floor, and the benchmark's policy).
 BASELINE_POLICIES = ("random", "goal")
@@ -195,7 +196,7 @@ class ReportConfig:
     ci: CIConfig = field(default_factory=CIConfig)
     decimals: int = 2
     differences: list = field(default_factory=lambda: [
-        ["prism", "height"], ["oracle", "height"],
+        ["prism", "height"], ["oracle", "height"], ["oracle_vis", "height"], ["vis", "height"],
         ["prism:alpha_removed", "prism"], ["prism:z_shuffled", "prism"], ["prism:z_zeroed", "prism"]])
     curve_tags: list = field(default_factory=lambda: [
         "train/episode/success_rate", "train/episode/collision_rate"])
@@ -228,7 +229,7 @@ class EvaluateConfig:
     """Everything ``prism-eval`` reads (``conf/evaluate.yaml`` plus the ``env`` group).
 
     Attributes:
-        variant: ``height`` | ``prism`` | ``oracle`` (from ``checkpoint``) or ``random`` | ``goal``
+        variant: a policy variant (``height``, ``prism``, ``oracle``, ``oracle_vis``, ``vis``; from ``checkpoint``) or ``random`` | ``goal``
             (reference policies, no checkpoint).
         seed: the training seed of the checkpoint (a label of the records, checked against the
             checkpoint's own config); ignored by the reference policies except as a label.

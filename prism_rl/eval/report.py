@@ -7,7 +7,7 @@
 Input: a directory holding ``prism-eval`` job directories (found recursively by their
 ``records.csv``; each may have a ``summary.json`` beside it). Records are grouped by
 ``(setting, policy, seed)``: one group per evaluation job, ``policy`` being the method label
-(``height``, ``prism``, ``oracle``, ``prism:<ablation>``, ``goal``, ``random``).
+(``height``, ``prism``, ``oracle``, ``oracle_vis``, ``vis``, ``prism:<ablation>``, ``goal``, ``random``).
 
 Output (default ``<sweep dir>/report``):
 
@@ -52,6 +52,8 @@ METHOD_LABELS = {
     "height": "HEIGHT",
     "prism": "PRISM",
     "oracle": "Oracle mu (control)",
+    "oracle_vis": "Oracle mu + who sees the robot (control)",
+    "vis": "Who sees the robot (control)",
     "prism:alpha_removed": "PRISM, alpha removed",
     "prism:z_shuffled": "PRISM, z shuffled",
     "prism:z_zeroed": "PRISM, z zeroed",

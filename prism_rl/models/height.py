@@ -14,7 +14,7 @@ The network of REFERENCE section 2 (HEIGHT, Liu et al. 2024)::
                          actor MLP 256-256 tanh -> Categorical(9)       critic MLP 256-256 tanh -> 1
                          (or TanhNormal over (v, omega))
 
-The three variants differ only in the per-human feature row ``F``:
+The variants differ only in the per-human feature row ``F``:
 
 - ``height``: ``[rel px, rel py, vx, vy]`` (``F = 4``, the baseline);
 - ``prism``: ``[geometry ; Linear(D -> 8)(z) ; alpha]`` (``F = 13``) where ``z`` and ``alpha`` come from
@@ -22,7 +22,20 @@ The three variants differ only in the per-human feature row ``F``:
   joined to each row through ``("observation", "human_slot")``. ``z`` is detached inside the network:
   the PPO gradient trains the projection and never reaches the encoder;
 - ``oracle``: ``[geometry ; mu]`` (``F = 5``) with the true stiffness ``("agents", "stiffness")``
-  ``[*, A]`` joined the same way: the control the paper lacks.
+  ``[*, A]`` joined the same way: the control the paper lacks;
+- ``oracle_vis``: ``[geometry ; mu ; sees]`` (``F = 6``): the oracle plus the privileged flag
+  ``("agents", "sees_robot")`` ``[*, A]`` (1 if the human reacts to the robot), what the headroom
+  planner is told besides mu;
+- ``vis``: ``[geometry ; sees]`` (``F = 5``): the flag alone.
+
+Input scaling (``input_scaling``): ``none`` feeds metres, m/s and mu as they are; ``standard`` puts
+every column on a common scale: positions and distances divided by ``position_scale``, velocities by
+``velocity_scale``, the turn rate by ``turn_scale``, mu as ``(mu - stiffness_mean) / stiffness_std``,
+the flag as ``2 * sees - 1``, and ``z`` standardised per dimension with the encoder's statistics
+(:meth:`HeightEmbedding.set_style_statistics`, from the encoder checkpoint) before the projection;
+a human without an estimate yet (``z = 0``) gets the zero standardised vector, the mean style.
+``time_input=True`` appends ``("observation", "time_left")`` ``[*, 1]`` (the share of the time
+limit left) to the robot node: the time-aware policy for a time limit that is part of the task.
 
 Robot node: with ``robot_features="goal_frame"`` (the default) ``[px, py, gx, gy, theta]`` and
 ``[v, omega]`` become ``[gx_r, gy_r, |g - p|, v, omega]`` with the goal expressed in the robot frame
@@ -79,6 +92,7 @@ from torch.distributions import Categorical as CategoricalDist
 from prism_rl.validation import Checker, from_mapping
 from prism_rl.keys import (
     ACTION,
+    AGENTS_SEES_ROBOT,
     AGENTS_STIFFNESS,
     OBS_HUMAN_MASK,
     OBS_HUMAN_SLOT,
@@ -86,12 +100,14 @@ from prism_rl.keys import (
     OBS_LIDAR,
     OBS_ROBOT,
     OBS_ROBOT_VELOCITY,
+    OBS_TIME_LEFT,
     PRISM_ALPHA,
     PRISM_Z,
 )
 
 __all__ = [
     "VARIANTS",
+    "INPUT_SCALINGS",
     "ACTION_HEADS",
     "ROBOT_FEATURES",
     "EMBEDDING_KEY",
@@ -108,7 +124,12 @@ __all__ = [
 ]
 
 #: Policy input variants (config ``policy.variant``).
-VARIANTS = ("height", "prism", "oracle")
+VARIANTS = ("height", "prism", "oracle", "oracle_vis", "vis")
+#: Input scalings (config ``policy.input_scaling``).
+INPUT_SCALINGS = ("none", "standard")
+#: extra per-agent inputs of each variant, after ``human_slot`` (the row width each adds)
+_VARIANT_EXTRAS = {"height": (), "prism": (PRISM_Z, PRISM_ALPHA), "oracle": (AGENTS_STIFFNESS,),
+                   "oracle_vis": (AGENTS_STIFFNESS, AGENTS_SEES_ROBOT), "vis": (AGENTS_SEES_ROBOT,)}
 #: Action heads (config ``policy.action_head``).
 ACTION_HEADS = ("discrete", "continuous")
 #: Robot-node featurisations (config ``policy.robot_features``).
@@ -133,8 +154,9 @@ class HeightConfig:
     """Hyperparameters of the HEIGHT actor-critic (mirrored by ``conf/policy/*.yaml``).
 
     Attributes:
-        variant: ``height`` (geometry only), ``prism`` (+ projected style vector and confidence) or
-            ``oracle`` (+ true stiffness mu).
+        variant: ``height`` (geometry only), ``prism`` (+ projected style vector and confidence),
+            ``oracle`` (+ true stiffness mu), ``oracle_vis`` (+ mu and who sees the robot) or ``vis``
+            (+ who sees the robot).
         action_head: ``discrete`` (Categorical over ``num_actions``, HEIGHT's 9 (dv, dw) increments) or
             ``continuous`` (TanhNormal over ``continuous_low``..``continuous_high``, or the env's
             bounded action spec when one is given to the builder).
@@ -156,6 +178,10 @@ class HeightConfig:
         lidar_out_dim: LiDAR share of the GRU input.
         gru_hidden: GRU hidden size; ``gru_layers`` its depth.
         actor_cells / critic_cells: hidden widths of the tanh MLP heads.
+        input_scaling: ``none`` or ``standard`` (see the module docstring).
+        position_scale / velocity_scale / turn_scale: metres, m/s, rad/s that ``standard`` maps to 1.
+        stiffness_mean / stiffness_std: what ``standard`` centres and divides mu by.
+        time_input: append the share of the time limit left to the robot node.
         init_gain: orthogonal-init gain of hidden linear layers of the heads.
         actor_out_gain / critic_out_gain: orthogonal-init gain of the output layers (small actor gain
             gives a near-uniform initial policy).
@@ -190,6 +216,13 @@ class HeightConfig:
     init_gain: float = math.sqrt(2.0)
     actor_out_gain: float = 0.01
     critic_out_gain: float = 1.0
+    input_scaling: str = "none"
+    position_scale: float = 3.0
+    velocity_scale: float = 0.5
+    turn_scale: float = 1.0
+    stiffness_mean: float = 0.5
+    stiffness_std: float = 0.2887
+    time_input: bool = False
 
     def __post_init__(self) -> None:
         self.validate()
@@ -209,6 +242,8 @@ class HeightConfig:
         c.one_of("variant", VARIANTS)
         c.one_of("action_head", ACTION_HEADS)
         c.one_of("robot_features", ROBOT_FEATURES)
+        c.one_of("input_scaling", INPUT_SCALINGS)
+        c.positive("position_scale", "velocity_scale", "turn_scale", "stiffness_std")
         c.positive("num_actions", "human_geometry_dim", "style_dim", "style_proj_dim", "robot_embed_dim",
                    "robot_out_dim", "human_embed_dim", "human_heads", "human_out_dim", "attn_dim",
                    "crowd_out_dim", "lidar_rays", "lidar_out_dim", "gru_hidden", "gru_layers", "lidar_scale")
@@ -235,23 +270,24 @@ class HeightConfig:
     @property
     def human_feature_dim(self) -> int:
         """``F``: per-human row width for this variant."""
-        extra = {"height": 0, "prism": self.style_proj_dim + 1, "oracle": 1}[self.variant]
-        return self.human_geometry_dim + extra
+        extra = {"height": 0, "prism": self.style_proj_dim + 1, "oracle": 1, "oracle_vis": 2, "vis": 1}
+        return self.human_geometry_dim + extra[self.variant]
 
     @property
     def robot_feature_dim(self) -> int:
-        return 5 if self.robot_features == "goal_frame" else 7
+        return (5 if self.robot_features == "goal_frame" else 7) + int(self.time_input)
 
 
-def variant_in_keys(variant: str) -> list:
-    """The TensorDict keys the embedding of ``variant`` reads (besides ``is_init`` and the GRU state)."""
+def variant_in_keys(variant: str, time_input: bool = False) -> list:
+    """The TensorDict keys the embedding of ``variant`` reads (besides ``is_init`` and the GRU state),
+    in the order of :meth:`HeightEmbedding.forward`'s arguments."""
     if variant not in VARIANTS:
         raise ValueError(f"policy.variant={variant!r} unknown; allowed: {', '.join(VARIANTS)}")
     keys = [OBS_ROBOT, OBS_ROBOT_VELOCITY, OBS_HUMANS, OBS_HUMAN_MASK, OBS_LIDAR]
-    if variant == "prism":
-        keys += [OBS_HUMAN_SLOT, PRISM_Z, PRISM_ALPHA]
-    elif variant == "oracle":
-        keys += [OBS_HUMAN_SLOT, AGENTS_STIFFNESS]
+    if time_input:
+        keys.append(OBS_TIME_LEFT)
+    if variant != "height":
+        keys += [OBS_HUMAN_SLOT, *_VARIANT_EXTRAS[variant]]
     return keys
 
 
@@ -288,12 +324,18 @@ def _gather_slots(values: torch.Tensor, slot: torch.Tensor) -> torch.Tensor:
 class HeightEmbedding(nn.Module):
     """Everything below the GRU: robot node, crowd attention and LiDAR, concatenated.
 
-    ``forward(robot, robot_velocity, humans, human_mask, lidar, *extra)`` with
-    ``extra = (human_slot, z, alpha)`` for ``prism`` and ``(human_slot, stiffness)`` for ``oracle``.
+    ``forward(robot, robot_velocity, humans, human_mask, lidar, [time_left], *extra)`` (``time_left``
+    with ``time_input`` only) with ``extra = (human_slot, z, alpha)`` for ``prism``,
+    ``(human_slot, stiffness)`` for ``oracle``, ``(human_slot, stiffness, sees_robot)`` for
+    ``oracle_vis`` and ``(human_slot, sees_robot)`` for ``vis`` (:func:`variant_in_keys`).
 
     Shapes: robot ``[*B, 5]``, robot_velocity ``[*B, 2]``, humans ``[*B, K, 4]``, human_mask ``[*B, K]``,
-    lidar ``[*B, R]``, human_slot ``[*B, K]``, z ``[*B, A, D]``, alpha ``[*B, A]``, stiffness ``[*B, A]``.
+    lidar ``[*B, R]``, time_left ``[*B, 1]``, human_slot ``[*B, K]``, z ``[*B, A, D]``, alpha ``[*B, A]``,
+    stiffness ``[*B, A]``, sees_robot ``[*B, A]``.
     Returns ``[*B, robot_out_dim + crowd_out_dim + lidar_out_dim]``.
+
+    With ``input_scaling="standard"`` and ``variant="prism"`` the buffers ``style_mean`` / ``style_std``
+    ``[D]`` (part of the state dict) hold the encoder's statistics of ``z``.
     """
 
     def __init__(self, config: HeightConfig):
@@ -302,6 +344,9 @@ class HeightEmbedding(nn.Module):
         self.robot_embed = nn.Sequential(nn.Linear(c.robot_feature_dim, c.robot_embed_dim), nn.ReLU())
         self.robot_out = nn.Sequential(nn.Linear(c.robot_embed_dim, c.robot_out_dim), nn.ReLU())
         self.style_proj = nn.Linear(c.style_dim, c.style_proj_dim) if c.variant == "prism" else None
+        if c.variant == "prism" and c.input_scaling == "standard":
+            self.register_buffer("style_mean", torch.zeros(c.style_dim))
+            self.register_buffer("style_std", torch.ones(c.style_dim))
         self.human_embed = nn.Sequential(nn.Linear(c.human_feature_dim, c.human_embed_dim), nn.ReLU())
         self.human_attn = nn.MultiheadAttention(c.human_embed_dim, c.human_heads, batch_first=True)
         self.human_out = nn.Sequential(nn.Linear(c.human_embed_dim, c.human_out_dim), nn.ReLU())
@@ -322,9 +367,28 @@ class HeightEmbedding(nn.Module):
         c = self.config
         return c.robot_out_dim + c.crowd_out_dim + c.lidar_out_dim
 
+    def set_style_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """The per-dimension mean and std ``[D]`` of ``z`` that ``input_scaling="standard"`` removes."""
+        if not hasattr(self, "style_mean"):
+            raise ValueError("style statistics need policy.variant='prism' and policy.input_scaling='standard'")
+        mean, std = torch.as_tensor(mean).flatten(), torch.as_tensor(std).flatten()
+        if mean.shape != self.style_mean.shape or std.shape != self.style_std.shape:
+            raise ValueError(f"style statistics must have shape [{self.config.style_dim}] (policy.style_dim), "
+                             f"got mean {list(mean.shape)} and std {list(std.shape)}")
+        if not (torch.isfinite(mean).all() and torch.isfinite(std).all() and (std > 0).all()):
+            raise ValueError("style statistics must be finite with std > 0")
+        self.style_mean.copy_(mean)
+        self.style_std.copy_(std)
+
     def robot_node(self, robot: torch.Tensor, robot_velocity: torch.Tensor) -> torch.Tensor:
-        """``[*B, 5], [*B, 2] -> [*B, robot_feature_dim]``."""
-        if self.config.robot_features == "raw":
+        """``[*B, 5], [*B, 2] -> [*B, 5 or 7]`` (without the time input)."""
+        c = self.config
+        if c.input_scaling == "standard":
+            v, w = robot_velocity.unbind(-1)
+            robot_velocity = torch.stack([v / c.velocity_scale, w / c.turn_scale], -1)
+        if c.robot_features == "raw":
+            if c.input_scaling == "standard":
+                robot = torch.cat([robot[..., :4] / c.position_scale, robot[..., 4:]], -1)
             return torch.cat([robot, robot_velocity], -1)
         px, py, gx, gy, theta = robot.unbind(-1)
         dx, dy = gx - px, gy - py
@@ -332,21 +396,34 @@ class HeightEmbedding(nn.Module):
         gx_r = cos * dx + sin * dy
         gy_r = -sin * dx + cos * dy
         dist = torch.sqrt(dx * dx + dy * dy)
-        return torch.cat([torch.stack([gx_r, gy_r, dist], -1), robot_velocity], -1)
+        goal = torch.stack([gx_r, gy_r, dist], -1)
+        if c.input_scaling == "standard":
+            goal = goal / c.position_scale
+        return torch.cat([goal, robot_velocity], -1)
 
     def human_rows(self, humans: torch.Tensor, valid: torch.Tensor, extra: Sequence[torch.Tensor]):
         """``[*B, K, 4] -> [*B, K, F]``: geometry plus the variant's extra values, zero on padding."""
-        rows = [humans]
         c = self.config
+        standard = c.input_scaling == "standard"
+        if standard:
+            humans = torch.cat([humans[..., :2] / c.position_scale, humans[..., 2:] / c.velocity_scale], -1)
+        rows = [humans]
         if c.variant == "prism":
             slot, z, alpha = extra
             z_rows = _gather_slots(z.detach(), slot)  # detach: no gradient reaches the encoder
             a_rows = _gather_slots(alpha.detach(), slot)
+            if standard:  # no estimate yet (z = 0): the mean style, zero after standardising
+                z_rows = torch.where((z_rows != 0).any(-1, keepdim=True),
+                                     (z_rows - self.style_mean) / self.style_std, 0.0)
             proj = self.style_proj(torch.where(valid.unsqueeze(-1), z_rows, 0.0))
             rows += [proj, a_rows.unsqueeze(-1)]
-        elif c.variant == "oracle":
-            slot, stiffness = extra
-            rows.append(_gather_slots(stiffness, slot).unsqueeze(-1))
+        elif c.variant in ("oracle", "oracle_vis", "vis"):
+            slot, *per_agent = extra
+            for key, values in zip(_VARIANT_EXTRAS[c.variant], per_agent):
+                col = _gather_slots(values, slot).to(humans.dtype)
+                if standard:
+                    col = (col - c.stiffness_mean) / c.stiffness_std if key == AGENTS_STIFFNESS else 2.0 * col - 1.0
+                rows.append(col.unsqueeze(-1))
         out = torch.cat(rows, -1)
         # torch.where (not a product) so NaN/garbage in padded rows cannot leak
         return torch.where(valid.unsqueeze(-1), out, 0.0)
@@ -354,9 +431,13 @@ class HeightEmbedding(nn.Module):
     def forward(self, robot, robot_velocity, humans, human_mask, lidar, *extra) -> torch.Tensor:
         c = self.config
         batch = robot.shape[:-1]
-        expected = {"prism": 3, "oracle": 2, "height": 0}[c.variant]
+        expected = int(c.time_input) + (len(_VARIANT_EXTRAS[c.variant]) + 1 if c.variant != "height" else 0)
         if len(extra) != expected:
-            raise TypeError(f"variant {c.variant!r} expects {expected} extra inputs, got {len(extra)}")
+            raise TypeError(f"variant {c.variant!r} (time_input={c.time_input}) expects {expected} extra inputs, "
+                            f"got {len(extra)}")
+        time_left = None
+        if c.time_input:
+            time_left, *extra = extra
         valid = human_mask.bool()
         if c.variant != "height":
             valid = valid & (extra[0] >= 0)
@@ -371,7 +452,10 @@ class HeightEmbedding(nn.Module):
             if c.variant != "height":
                 extra = (extra[0][..., :k], *extra[1:])
 
-        r = self.robot_embed(self.robot_node(robot, robot_velocity))  # [*B, Er]
+        node = self.robot_node(robot, robot_velocity)
+        if time_left is not None:
+            node = torch.cat([node, time_left.to(node.dtype)], -1)
+        r = self.robot_embed(node)  # [*B, Er]
         crowd = self._crowd(r, self.human_rows(humans, valid, extra), valid).reshape(*batch, c.human_out_dim)
         scan = (lidar / c.lidar_scale).reshape(-1, 1, lidar.shape[-1])
         lid = self.lidar_out(self.lidar_conv(scan).flatten(1)).reshape(*batch, c.lidar_out_dim)
@@ -452,7 +536,8 @@ class HeightActorCritic(nn.Module):
         self.config = config
         c = config
         embedding = HeightEmbedding(c)
-        embed_module = TensorDictModule(embedding, in_keys=variant_in_keys(c.variant), out_keys=[EMBEDDING_KEY])
+        embed_module = TensorDictModule(embedding, in_keys=variant_in_keys(c.variant, c.time_input),
+                                        out_keys=[EMBEDDING_KEY])
         gru = GRUModule(
             input_size=embedding.out_dim,
             hidden_size=c.gru_hidden,

@@ -43,6 +43,7 @@ class Crowd:
     Attributes (``K = cfg.max_humans``):
         position, velocity, goal: ``[N, K, 2]`` arena frame (zero for absent slots).
         stiffness: ``[N, K]`` mu (NaN for absent slots).
+        sees_robot: ``[N, K]`` bool, the human reacts to the robot (False for absent slots).
         present: ``[N, K]`` bool.
         sims: per env, the RVO2 simulator with the robot as agent ``num_humans[i]``.
     """
@@ -54,6 +55,7 @@ class Crowd:
         self.velocity = np.zeros((n, k, 2))
         self.goal = np.zeros((n, k, 2))
         self.stiffness = np.full((n, k), np.nan)
+        self.sees_robot = np.zeros((n, k), dtype=bool)
         self.present = np.zeros((n, k), dtype=bool)
         self.num_humans = np.zeros(n, dtype=np.int64)
         self.window = max(1, int(round(cfg.stuck_window / cfg.dt)))
@@ -101,6 +103,8 @@ class Crowd:
         self.goal[i, :h] = scenario.human_goals
         self.stiffness[i] = np.nan
         self.stiffness[i, :h] = scenario.human_stiffness
+        self.sees_robot[i] = False
+        self.sees_robot[i, :h] = scenario.human_sees_robot
         self.speed_history[i] = 0.0
         self.steps_since_goal[i] = 0
         self.boxes[i] = scenario.boxes

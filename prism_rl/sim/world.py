@@ -392,6 +392,8 @@ class World:
             "agents_valid": valid,
             "agents_id": ids,
             "agents_stiffness": np.concatenate([np.full((n, 1), np.nan), crowd.stiffness], axis=1),
+            "agents_sees_robot": np.concatenate([np.zeros((n, 1), bool), crowd.sees_robot], axis=1),
+            "time_left": 1.0 - self.step_count / cfg.max_steps,
             **{name: flag.copy() for name, flag in self.outcome.items()},
             "nav_time": self.step_count * cfg.dt,
             "path_length": self.path_length.copy(),

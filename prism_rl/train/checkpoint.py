@@ -155,9 +155,12 @@ def check_signature(saved: Mapping[str, Any], current: Mapping[str, Any], path: 
             raise CheckpointError(
                 f"refusing to load {path}: it was written with {what} {saved.get(name)!r}, this run uses "
                 f"{current.get(name)!r}. Use the matching policy/encoder, or another run_name.")
-    if saved.get("config") != current.get("config"):
-        diff = sorted(k for k in set(saved["config"]) | set(current["config"])
-                      if saved["config"].get(k) != current["config"].get(k))
+    # a field the checkpoint predates was at its default when it was written
+    defaults = {f.name: f.default for f in dataclasses.fields(HeightConfig)}
+    old = {**{k: defaults.get(k) for k in current.get("config", {})}, **saved.get("config", {})}
+    old = {k: list(v) if isinstance(v, tuple) else v for k, v in old.items()}
+    if old != current.get("config"):
+        diff = sorted(k for k in set(old) | set(current["config"]) if old.get(k) != current["config"].get(k))
         raise CheckpointError(f"refusing to load {path}: policy network config differs in {diff}")
 
 

@@ -22,12 +22,14 @@ from prism_rl.models.height import HeightConfig, min_lidar_rays
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
 
 __all__ = ["PPOConfig", "EvalConfig", "EncoderRef", "TrainConfig", "compose_config", "LR_SCHEDULES",
-           "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "COLLECTORS", "RESUME_MODES"]
+           "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "TIME_LIMITS", "COLLECTORS", "RESUME_MODES"]
 
 LR_SCHEDULES = ("linear", "constant")
 LOSS_CRITIC_TYPES = ("l2", "l1", "smooth_l1")
 LOGGERS = ("tensorboard", "none")
 VALUE_ESTIMATES = ("collected", "recompute")
+#: ``ppo.time_limit``: how a timeout (a truncated episode) enters the value targets
+TIME_LIMITS = ("bootstrap", "terminal")
 COLLECTORS = ("sync", "async", "multi", "ray")
 #: ``resume``: false (a fresh run; an existing checkpoint is an error), true (continue; a missing
 #: checkpoint is an error), ``auto`` (continue when there is a checkpoint, else start fresh)
@@ -56,6 +58,15 @@ class PPOConfig:
             bootstrap value is missing) or ``recompute`` (``GAE.for_recurrent`` re-runs the recurrent
             critic over the batch); both give the same advantages, ``collected`` at a fraction of
             the cost. See :meth:`prism_rl.train.ppo.PolicyTrainer.compute_advantage`.
+        time_limit: ``bootstrap`` (a timeout is a cut, not an end: its last step is bootstrapped
+            with ``V(s_{t+1})``, partial-episode bootstrapping) or ``terminal`` (a timeout ends the
+            task with no future return, as HEIGHT trains; pair it with ``policy.time_input=true``
+            so the state says how much time is left). Pardo et al., "Time Limits in
+            Reinforcement Learning" (ICML 2018).
+        reward_scaling: divide rewards by a running standard deviation of the discounted return
+            before the value targets are computed (:class:`prism_rl.train.ppo.ReturnScaler`;
+            Engstrom et al., "Implementation Matters in Deep Policy Gradients", ICLR 2020), so
+            the critic regresses targets of order 1 instead of +-20.
     """
 
     num_envs: int = 32
@@ -76,6 +87,8 @@ class PPOConfig:
     lmbda: float = 0.95
     normalize_advantage: bool = True
     value_estimate: str = "collected"
+    time_limit: str = "bootstrap"
+    reward_scaling: bool = False
 
     def __post_init__(self) -> None:
         self.validate()
@@ -92,6 +105,7 @@ class PPOConfig:
         c.one_of("lr_schedule", LR_SCHEDULES)
         c.one_of("loss_critic_type", LOSS_CRITIC_TYPES)
         c.one_of("value_estimate", VALUE_ESTIMATES)
+        c.one_of("time_limit", TIME_LIMITS)
         c.done()
         c.require(self.num_envs % self.minibatches == 0, "minibatches",
                   f"must divide {prefix}num_envs={self.num_envs} (minibatches are whole env sequences)")

@@ -79,7 +79,7 @@ from prism_rl.train.rollout import (
 )
 from prism_rl.validation import ConfigError
 
-__all__ = ["PolicyTrainer", "train", "main", "check_run_dir"]
+__all__ = ["PolicyTrainer", "ReturnScaler", "train", "main", "check_run_dir"]
 
 #: what a run writes besides its checkpoints (a directory holding these but no checkpoint is a run
 #: that stopped before its first checkpoint)
@@ -150,6 +150,63 @@ def check_resume_config(cfg: TrainConfig, saved: Mapping[str, Any], path: str | 
                           "or choose another run_name for a new run")
 
 
+# ============================================================================ reward scaling
+class ReturnScaler:
+    """Rewards divided by a running standard deviation of the discounted return ("reward scaling",
+    Engstrom et al., "Implementation Matters in Deep Policy Gradients", ICLR 2020).
+
+    Each env row keeps its running discounted return ``R_t = gamma R_{t-1} + r_t`` (reset after a
+    done step); every ``R_t`` of a batch joins running moments (Chan et al.'s parallel update, in
+    float64), and the batch's rewards are divided by their standard deviation, this batch included.
+
+    Args:
+        num_envs: ``N`` env rows of a batch.
+        gamma: the discount of the return.
+        eps: floor of the standard deviation.
+    """
+
+    def __init__(self, num_envs: int, gamma: float, eps: float = 1e-8):
+        self.gamma, self.eps = float(gamma), float(eps)
+        self.ret = torch.zeros(num_envs, dtype=torch.float64)
+        self.count, self.mean, self.m2 = 0, 0.0, 0.0
+
+    @property
+    def std(self) -> float:
+        return math.sqrt(self.m2 / self.count) if self.count else 1.0
+
+    def __call__(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        """``reward``, ``done`` ``[N, T]`` (or ``[N, T, 1]``) -> the scaled rewards, same shape and dtype."""
+        r = reward.reshape(reward.shape[0], -1).to(torch.float64)
+        d = done.reshape(r.shape).bool()
+        if r.shape[0] != self.ret.shape[0]:
+            raise ValueError(f"reward has {r.shape[0]} env rows, the scaler {self.ret.shape[0]}")
+        returns = torch.empty_like(r)
+        ret = self.ret
+        for t in range(r.shape[1]):
+            ret = ret * self.gamma + r[:, t]
+            returns[:, t] = ret
+            ret = torch.where(d[:, t], 0.0, ret)
+        self.ret = ret
+        n, mean = returns.numel(), float(returns.mean())
+        m2 = float(((returns - mean) ** 2).sum())
+        total = self.count + n
+        delta = mean - self.mean
+        self.mean += delta * n / total
+        self.m2 += m2 + delta * delta * self.count * n / total
+        self.count = total
+        return reward / max(self.std, self.eps)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"ret": self.ret.clone(), "count": self.count, "mean": self.mean, "m2": self.m2}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        ret = torch.as_tensor(state["ret"], dtype=torch.float64)
+        if ret.shape != self.ret.shape:
+            raise ValueError(f"reward scaler state holds {ret.shape[0]} env rows, this run has {self.ret.shape[0]}")
+        self.ret = ret.clone()
+        self.count, self.mean, self.m2 = int(state["count"]), float(state["mean"]), float(state["m2"])
+
+
 # =================================================================================== trainer
 class PolicyTrainer:
     """Owns setup, the collect / optimise loop, logging, checkpoints and resume.
@@ -218,6 +275,8 @@ class PolicyTrainer:
         self.scheduler = torch.optim.lr_scheduler.LinearLR(
             self.optimizer, start_factor=1.0, end_factor=end, total_iters=max(1, self.total_updates - 1))
 
+        #: ppo.reward_scaling: the running return statistics (checkpointed with the run)
+        self.reward_scaler = ReturnScaler(ppo.num_envs, ppo.gamma) if ppo.reward_scaling else None
         if payload is not None:
             self._restore(payload, last)
         self.env_seed = cfg.seed if self.updates == 0 else int(
@@ -255,6 +314,8 @@ class PolicyTrainer:
             counters = payload["counters"]
             self.frames, self.updates = int(counters["frames"]), int(counters["updates"])
             self.window.load_state_dict(payload["episode_window"])
+            if self.reward_scaler is not None:
+                self.reward_scaler.load_state_dict(payload["reward_scaler"])
             rng = payload["rng"]
             torch.set_rng_state(rng["torch"].cpu())
             np.random.set_state(("MT19937", rng["numpy"].cpu().numpy().astype(np.uint32), int(rng["numpy_pos"]),
@@ -289,6 +350,7 @@ class PolicyTrainer:
                          if self.device.type == "cuda" else []),
             },
             "config": self.cfg.to_dict(),
+            **({"reward_scaler": self.reward_scaler.state_dict()} if self.reward_scaler is not None else {}),
         }
 
     def save(self, final: bool = False) -> Path:
@@ -352,10 +414,20 @@ class PolicyTrainer:
         of the rollout and truncated episode ends (terminated ends are not bootstrapped).
         ``value_estimate=recompute``: :meth:`torchrl.objectives.value.GAE.for_recurrent` re-runs the
         recurrent critic over both sequences (twice the cost, the reference path).
+
+        Before either: ``ppo.reward_scaling`` divides ``("next", "reward")`` by the running return
+        std (:class:`ReturnScaler`, whose statistics this call advances: once per batch), and
+        ``ppo.time_limit="terminal"`` writes ``("next", "terminated") = ("next", "done")``, so a
+        timeout's last step gets ``r`` as its one-step target instead of ``r + gamma V(s_{t+1})``.
         """
         from torchrl.modules import set_recurrent_mode
 
         ppo = self.cfg.ppo
+        if self.reward_scaler is not None:
+            data.set(("next", keys.REWARD), self.reward_scaler(data.get(("next", keys.REWARD)),
+                                                               data.get(("next", keys.DONE))))
+        if ppo.time_limit == "terminal":
+            data.set(("next", keys.TERMINATED), data.get(("next", keys.DONE)).clone())
         if ppo.value_estimate == "recompute":
             data.exclude("state_value", ("next", "state_value"), inplace=True)
             with set_recurrent_mode(True):

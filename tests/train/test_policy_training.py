@@ -41,6 +41,7 @@ class FakeCrowdEnv(EnvBase):
             human_mask=Binary(n=K, shape=(n, K), dtype=torch.bool, device=dev),
             human_slot=Bounded(low=-1, high=K, shape=(n, K), dtype=torch.int64, device=dev),
             lidar=Unbounded(shape=(n, lidar_rays), dtype=f32, device=dev),
+            time_left=Bounded(low=0.0, high=1.0, shape=(n, 1), dtype=f32, device=dev),
             shape=(n,), device=dev)
         agents = Composite(
             position=Unbounded(shape=(n, A, 2), dtype=f32, device=dev),
@@ -48,6 +49,7 @@ class FakeCrowdEnv(EnvBase):
             valid=Binary(n=A, shape=(n, A), dtype=torch.bool, device=dev),
             id=Unbounded(shape=(n, A), dtype=torch.int64, device=dev),
             stiffness=Unbounded(shape=(n, A), dtype=f32, device=dev),
+            sees_robot=Binary(n=A, shape=(n, A), dtype=torch.bool, device=dev),
             shape=(n,), device=dev)
         episode = Composite(
             {name: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=dev) for name in keys.EPISODE_OUTCOMES}
@@ -73,6 +75,7 @@ class FakeCrowdEnv(EnvBase):
         self.hpos = torch.zeros(n, K, 2)
         self.hvel = torch.zeros(n, K, 2)
         self.mu = torch.zeros(n, A)
+        self.sees = torch.zeros(n, A, dtype=torch.bool)
         self.ids = torch.full((n, A), -1, dtype=torch.long)
         self.path = torch.zeros(n)
         self.min_d = torch.zeros(n)
@@ -96,6 +99,8 @@ class FakeCrowdEnv(EnvBase):
         self.hvel[idx] = (self._rand(m, K, 2) - 0.5) * 0.6
         self.mu[idx] = self._rand(m, A)
         self.mu[idx, 0] = float("nan")
+        self.sees[idx] = self._rand(m, A) < 0.5
+        self.sees[idx, 0] = False
         self.ids[idx] = -1
         self.ids[idx, : self.h + 1] = torch.arange(self.h + 1) + self._next_id
         self._next_id += self.h + 1
@@ -135,9 +140,10 @@ class FakeCrowdEnv(EnvBase):
                 "robot": torch.cat([self.pos, self.goal, self.theta[:, None]], -1),
                 "robot_velocity": self.vel.clone(),
                 "humans": humans, "human_mask": mask, "human_slot": slot,
-                "lidar": torch.full((n, self.r), 5.0) - dist.min(-1).values.clamp(max=4.0)[:, None] * 0.1},
+                "lidar": torch.full((n, self.r), 5.0) - dist.min(-1).values.clamp(max=4.0)[:, None] * 0.1,
+                "time_left": (1.0 - self.t.float() / self.max_steps)[:, None]},
             keys.AGENTS: {"position": position, "velocity": velocity, "valid": valid, "id": self.ids.clone(),
-                          "stiffness": stiff},
+                          "stiffness": stiff, "sees_robot": self.sees & valid},
             keys.EPISODE: ep,
             **extra,
         }
@@ -522,8 +528,12 @@ def test_epochs4_preset_is_the_ppo_of_the_published_runs():
     runs = sorted((Path(__file__).resolve().parents[2] / "docs" / "results_paper" / "runs").glob("*/config.json"))
     assert len(runs) >= 6
     preset = TrainConfig.from_dict(_compose(["ppo=epochs4"])).to_dict()["ppo"]
+    defaults = {name: f.default for name, f in PPOConfig.__dataclass_fields__.items()}
     for path in runs:
-        assert json.loads(path.read_text())["ppo"] == preset, path.parent.name
+        saved = json.loads(path.read_text())["ppo"]
+        assert {k: preset[k] for k in saved} == saved, path.parent.name
+        # fields the runs predate: the preset holds the value those runs trained with (the default)
+        assert all(preset[k] == defaults[k] for k in set(preset) - set(saved)), path.parent.name
     assert preset != TrainConfig().to_dict()["ppo"] and (preset["epochs"], preset["minibatches"]) == (4, 4)
 
 
