@@ -15,7 +15,12 @@ in two steps:
 
 Commands that only print (``--help``, ``--cfg``, ``--info``, shell completion), a changed config
 path (``-cp``, ``-cd``) and other sweepers than Hydra's basic one skip the pre-flight; the job's own
-check and clean-up still apply.
+check and clean-up still apply. A ``--config-dir`` (``-cd``: a folder of the user's configs, searched
+before the packaged ones) is still checked first: it must exist and hold the primary config or one
+of its groups (:func:`check_config_dir`).
+
+The configs are the package's (:func:`prism_rl.config_dir`: ``conf/`` of the repository, shipped as
+``prism_rl.conf``), so every command runs from any directory; outputs go under the current one.
 """
 
 from __future__ import annotations
@@ -26,9 +31,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from prism_rl import CONF_DIR
+from prism_rl import config_dir, register_resolvers
 
-__all__ = ["hydra_app", "with_job_name", "preflight", "job_configs", "remove_hydra_files", "remove_failed_sweeps", "HYDRA_FILES"]
+__all__ = ["hydra_app", "with_job_name", "preflight", "job_configs", "check_config_dir", "remove_hydra_files",
+           "remove_failed_sweeps", "HYDRA_FILES"]
+
+# a job process of a launcher (joblib, submitit) imports this module before Hydra resolves its output dir
+register_resolvers()
 
 #: what Hydra writes into ``<job dir>/.hydra`` before it calls the task
 HYDRA_FILES = ("config.yaml", "hydra.yaml", "overrides.yaml")
@@ -58,8 +67,9 @@ def _job_dir(cfg, multirun: bool) -> Path | None:
         return None
 
 
-def job_configs(config_name: str, overrides: Sequence[str], multirun: bool, config_dir: str | Path = CONF_DIR):
-    """Yield ``(job overrides, resolved task config dict, job dir or None)`` for every job Hydra would run.
+def job_configs(config_name: str, overrides: Sequence[str], multirun: bool, config_dir: str | Path | None = None):
+    """Yield ``(job overrides, resolved task config dict, job dir or None)`` for every job Hydra would run
+    (``config_dir``: default the packaged configs, :func:`prism_rl.config_dir`).
 
     Raises Hydra's own errors (unknown config group option, bad override syntax, ...)."""
     from hydra import compose, initialize_config_dir
@@ -68,6 +78,7 @@ def job_configs(config_name: str, overrides: Sequence[str], multirun: bool, conf
     from omegaconf import OmegaConf, open_dict
 
     overrides = list(overrides)
+    config_dir = _config_dir() if config_dir is None else config_dir
     with initialize_config_dir(config_dir=str(config_dir), version_base=None):
         jobs = [overrides]
         if multirun:
@@ -106,6 +117,11 @@ def preflight(prog: str, config_name: str, validate: Callable[[dict, Path | None
     from hydra._internal.utils import get_args_parser
 
     args, _ = get_args_parser().parse_known_args(list(sys.argv[1:] if argv is None else argv))
+    if args.config_dir is not None:
+        try:
+            check_config_dir(args.config_dir, args.config_name or config_name)
+        except (FileNotFoundError, ValueError) as err:
+            _refuse(prog, str(err))
     if (args.help or args.hydra_help or args.cfg or args.info or args.shell_completion or args.config_path
             or args.config_dir or args.experimental_rerun):
         return
@@ -126,6 +142,31 @@ def preflight(prog: str, config_name: str, validate: Callable[[dict, Path | None
         if isinstance(err, (HydraException, OmegaConfBaseException)):
             _refuse(prog, str(err))
         raise
+
+
+def check_config_dir(path: str | os.PathLike, config_name: str) -> Path:
+    """``--config-dir``: a folder that exists and holds ``<config_name>.yaml`` or at least one folder of the
+    primary config's groups (``env/``, ``policy/``, ...; Hydra searches it before the packaged configs,
+    which fill in the rest). Returns it; raises ``FileNotFoundError`` / ``ValueError`` naming the value."""
+    from omegaconf import OmegaConf
+
+    folder = Path(path).expanduser()
+    if not folder.is_dir():
+        raise FileNotFoundError(f"--config-dir={str(path)!r}: {folder.absolute()} is not a folder (expected a "
+                                f"folder of Hydra configs: {config_name}.yaml and/or config groups)")
+    primary = _config_dir() / f"{config_name}.yaml"
+    defaults = OmegaConf.to_container(OmegaConf.load(primary)).get("defaults", []) if primary.is_file() else []
+    groups = [next(iter(entry)) for entry in defaults if isinstance(entry, dict)] + ["hydra"]
+    if not (folder / f"{config_name}.yaml").is_file() and not any((folder / g).is_dir() for g in groups):
+        raise ValueError(f"--config-dir={str(path)!r} holds neither {config_name}.yaml nor any of the config groups "
+                         f"{', '.join(g + '/' for g in groups)} (expected a Hydra config tree like the packaged "
+                         f"one, {_config_dir()}; its files are searched first, the packaged ones fill in the rest)")
+    return folder
+
+
+def _config_dir() -> Path:
+    register_resolvers()
+    return config_dir()
 
 
 def _refuse(prog: str, message: str) -> None:
@@ -200,7 +241,7 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
 
     Args:
         prog: the command's name in error messages (``prism-train``).
-        config_name: the primary config under ``conf/``.
+        config_name: the primary config under ``conf/`` (the packaged configs, :func:`prism_rl.config_dir`).
         validate: ``(resolved config dict without the hydra node, job dir or None) -> config``; raises
             ``ValueError`` / ``TypeError`` / ``FileExistsError`` / ``FileNotFoundError`` naming the field.
         task: runs one job.
@@ -215,7 +256,7 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
     argv = with_job_name(list(sys.argv[1:] if argv is None else argv), job_name)
     preflight(prog, config_name, validate, argv)
 
-    @hydra.main(config_path=str(CONF_DIR), config_name=config_name, version_base=None)
+    @hydra.main(config_path=str(_config_dir()), config_name=config_name, version_base=None)
     def _job(dcfg: DictConfig) -> Any:
         hc = HydraConfig.get()
         job_dir = Path(hc.runtime.output_dir)

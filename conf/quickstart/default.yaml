@@ -11,7 +11,9 @@ workers: 2                  # part 1's evaluation stages side by side (one proce
 
 shipped:                    # part 1: Table 2 from the trained checkpoints in docs/results/checkpoints/
   enabled: true
-  checkpoints: auto         # <variant>_seed<seed>.pt (relative: to the repository root); auto: docs/results[_<regime>]/checkpoints
+  checkpoints: auto         # <variant>_seed<seed>.pt (relative: to the source checkout, else the current directory);
+                            # auto: docs/results[_<regime>]/checkpoints (an installed package ships none: part 1 is
+                            # skipped with a line saying where to get them)
   encoder: encoder.pt       # read by the prism checkpoints (relative: to `checkpoints`)
   variants: [height, prism]
   seeds: [0, 1, 2]          # training seeds: the intervals are across them
@@ -20,7 +22,7 @@ shipped:                    # part 1: Table 2 from the trained checkpoints in do
   render_seed: 0            # this seed's jobs also write a video per policy and setting
   ci_method: t              # t: Student-t across the seeds | hierarchical: bootstrap
   bootstrap: 2000
-  reference: auto           # printed beside this run's success rates (null: not); auto: docs/results[_<regime>]/t_interval/table2.csv
+  reference: auto           # printed beside this run's success rates (null or missing: not); auto: docs/results[_<regime>]/t_interval/table2.csv
 
 demo:                       # part 2: the pipeline from scratch; budgets check the wiring, nothing is learned
   enabled: true

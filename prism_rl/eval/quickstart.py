@@ -4,7 +4,9 @@ Part 1, **shipped checkpoints** (a real Table 2, in minutes): the trained ``heig
 policies in ``docs/results/checkpoints/`` (three training seeds each; ``prism`` reads the phase-1
 encoder shipped beside them) play the same fixed evaluation scenarios in all five settings, with a
 video per policy and setting; ``prism-report`` turns the records into Table 2, printed with where the
-checkpoints come from (frames trained, seeds)::
+checkpoints come from (frames trained, seeds). The checkpoints are the source repository's
+(``shipped.checkpoints``): an installed package holds none, so there part 1 says in one line where
+to get them and the wiring demo runs alone::
 
     python -m prism_rl.eval.cli -m variant=height seed=0,1,2 env=<5 settings> \\
         checkpoint_template=docs/results/checkpoints/'${variant}_seed${seed}.pt' ...          (prism-eval)
@@ -45,14 +47,19 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from prism_rl import CONF_DIR
+from prism_rl import checkout_root, config_dir
 from prism_rl.eval.config import CHECKPOINT_VARIANTS, CI_METHODS, check
 from prism_rl.validation import Checker, from_mapping
 
 __all__ = ["ShippedConfig", "DemoConfig", "QuickstartConfig", "load_config", "Stage", "shipped_stages",
            "demo_stages", "run_stage", "run_quickstart", "main"]
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def project_root() -> Path:
+    """Where the quickstart's relative paths (``shipped.checkpoints``, ``shipped.reference``) resolve: the
+    source checkout prism_rl runs from (its ``docs/`` holds the published results), else the current directory."""
+    return checkout_root() or Path.cwd()
 
 
 def _settings() -> list[str]:
@@ -67,9 +74,11 @@ class ShippedConfig:
 
     Attributes:
         enabled: run part 1.
-        checkpoints: folder of ``<variant>_seed<seed>.pt`` (relative paths: to the repository root);
-            ``auto``: the regime's published results, ``docs/results/checkpoints`` in the default
-            regime, ``docs/results_<regime>/checkpoints`` in another.
+        checkpoints: folder of ``<variant>_seed<seed>.pt`` (relative paths: to :func:`project_root`, the
+            source checkout or else the current directory); ``auto``: the regime's published results,
+            ``docs/results/checkpoints`` in the default regime, ``docs/results_<regime>/checkpoints``
+            in another. An installed package ships none: ``auto`` without that folder skips part 1
+            with one line saying where to get them; an explicit folder that is not there is refused.
         encoder: the phase-1 encoder the ``prism`` checkpoints read (relative: to ``checkpoints``).
         variants: policies to evaluate (each needs its checkpoints).
         seeds: training seeds to evaluate (the intervals are across them).
@@ -81,7 +90,7 @@ class ShippedConfig:
             ``hierarchical`` (bootstrap).
         bootstrap: replicates for the intervals that bootstrap.
         reference: the published Table 2 of the same checkpoints (``table2.csv`` of ``prism-report``;
-            relative: to the repository root) whose success rates are printed beside this run's, so
+            relative: to :func:`project_root`) whose success rates are printed beside this run's, so
             the few episodes here are read against 500 per seed; ``auto``: the regime's
             (``docs/results[_<regime>]/t_interval/table2.csv``); null, empty or missing: not printed.
     """
@@ -99,6 +108,7 @@ class ShippedConfig:
     reference: str | None = "auto"
 
     def __post_init__(self) -> None:
+        self._auto_checkpoints = self.checkpoints == "auto"
         self.validate()
 
     def validate(self, prefix: str = "shipped.") -> None:
@@ -126,22 +136,37 @@ class ShippedConfig:
 
     def checkpoint_dir(self) -> Path:
         self.resolve_auto("default")  # a ShippedConfig on its own: the default regime's
-        path = Path(self.checkpoints)
-        return path if path.is_absolute() else REPO_ROOT / path
+        path = Path(self.checkpoints).expanduser()
+        return path if path.is_absolute() else project_root() / path
 
     def reference_path(self) -> Path | None:
         self.resolve_auto("default")
         if not self.reference:
             return None
-        path = Path(self.reference)
-        return path if path.is_absolute() else REPO_ROOT / path
+        path = Path(self.reference).expanduser()
+        return path if path.is_absolute() else project_root() / path
 
     def encoder_path(self) -> Path:
         path = Path(self.encoder)
         return path if path.is_absolute() else self.checkpoint_dir() / path
 
+    def not_published(self) -> str | None:
+        """With ``checkpoints: auto`` and no such folder (an installed package): the one line saying where
+        to get the checkpoints; else None (an explicit folder is checked by :meth:`check_files`)."""
+        folder = self.checkpoint_dir()
+        if not self._auto_checkpoints or folder.is_dir():
+            return None
+        published = Path(self.checkpoints)
+        return (f"[quickstart] part 1 skipped: no trained checkpoints at {folder} (shipped.checkpoints=auto: "
+                f"{published} of a source checkout; an installed package holds none); get {published}/ from the "
+                "prism-rl repository and pass shipped.checkpoints=<that folder> to run it")
+
     def check_files(self) -> None:
         """Every checkpoint it will read exists (before any work), else a message saying where it looked."""
+        folder = self.checkpoint_dir()
+        check(folder.is_dir(), f"shipped.checkpoints={self.checkpoints!r}: {folder} is not a folder (expected a folder "
+                               "of <variant>_seed<seed>.pt and encoder.pt, such as a source checkout's "
+                               "docs/results/checkpoints; or shipped.enabled=false)")
         missing = [str(self.checkpoint_dir() / f"{v}_seed{s}.pt") for v in self.variants for s in self.seeds
                    if not (self.checkpoint_dir() / f"{v}_seed{s}.pt").is_file()]
         if "prism" in self.variants and not self.encoder_path().is_file():
@@ -252,7 +277,7 @@ def load_config(budget: str = "default", overrides: Sequence[str] = ()) -> Quick
     ``key=value`` overrides (``demo.policy_frames=50000``); validated before any work."""
     from omegaconf import OmegaConf
 
-    folder = CONF_DIR / "quickstart"
+    folder = config_dir() / "quickstart"
     budgets = sorted(p.stem for p in folder.glob("*.yaml"))
     check(budget in budgets, f"budget={budget!r} unknown; allowed: {', '.join(budgets)}")
     merged = OmegaConf.load(folder / "default.yaml")
@@ -344,7 +369,7 @@ _MILESTONE = re.compile(r"\[HYDRA\]|^\[prism-")
 _LOG_STAMP = re.compile(r"^\[\d{4}-\d\d-\d\d [\d:,.]+\]")  # the timestamp Hydra's log lines start with
 
 
-def run_stage(stage: Stage, *, label: str, stream: TextIO, every: float, cwd: Path = REPO_ROOT) -> None:
+def run_stage(stage: Stage, *, label: str, stream: TextIO, every: float, cwd: Path | None = None) -> None:
     """Run ``stage``, writing its whole output to ``stage.log`` and relaying its progress to ``stream``.
 
     The child's tqdm bars update every ``every`` seconds (``TQDM_MININTERVAL``); the latest bar status
@@ -406,9 +431,9 @@ def run_stage(stage: Stage, *, label: str, stream: TextIO, every: float, cwd: Pa
 
 
 def _shown(path: Path) -> str:
-    """``path`` relative to the repository root when inside it (as a newcomer would type it)."""
+    """``path`` relative to :func:`project_root` when inside it (as a newcomer would type it)."""
     try:
-        return str(path.resolve().relative_to(REPO_ROOT))
+        return str(path.resolve().relative_to(project_root()))
     except ValueError:
         return str(path)
 
@@ -528,7 +553,12 @@ def _prepare_out(cfg: QuickstartConfig, stream: TextIO) -> Path:
 
 def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dict[str, Path]:
     """Run part 1 (printing its Table 2) and part 2, stopping at the first failed stage with its
-    command and log; return where the artefacts are."""
+    command and log; return where the artefacts are. Without published checkpoints (``shipped.checkpoints:
+    auto`` in an installed package) part 1 is skipped with one line saying where to get them."""
+    if cfg.shipped.enabled and (note := cfg.shipped.not_published()):
+        check(cfg.demo.enabled, f"{note}; demo.enabled=false: nothing to run")
+        print(note + "; running the wiring demo", file=stream, flush=True)
+        cfg.shipped.enabled = False
     if cfg.shipped.enabled:
         cfg.shipped.check_files()
     out = _prepare_out(cfg, stream)

@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from prism_rl import CONF_DIR
+from prism_rl import config_dir, register_resolvers
 from prism_rl.models.height import HeightConfig, min_lidar_rays
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
 
@@ -365,10 +365,12 @@ class TrainConfig:
 
 
 def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:
-    """``conf/train.yaml`` with Hydra ``overrides`` (``["policy=prism", "ppo.lr=1e-4"]``), validated."""
+    """``conf/train.yaml`` (the packaged configs, :func:`prism_rl.config_dir`) with Hydra ``overrides``
+    (``["policy=prism", "ppo.lr=1e-4"]``), validated."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base=None):
         values = OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
     return TrainConfig.from_dict(values)

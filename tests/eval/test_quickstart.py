@@ -47,9 +47,50 @@ def test_bad_config_names_the_field(budget, overrides, message):
 
 def test_missing_shipped_checkpoints_are_refused_before_any_work(tmp_path):
     cfg = load_config("smoke", [f"out={tmp_path / 'qs'}", f"shipped.checkpoints={tmp_path / 'none'}"])
+    with pytest.raises(ValueError, match=r"shipped\.checkpoints='.*none': .*none is not a folder \(expected a folder "
+                                         r"of <variant>_seed<seed>\.pt and encoder\.pt"):
+        run_quickstart(cfg, stream=io.StringIO())
+    (tmp_path / "empty").mkdir()
+    cfg = load_config("smoke", [f"out={tmp_path / 'qs'}", f"shipped.checkpoints={tmp_path / 'empty'}"])
     with pytest.raises(ValueError, match=r"shipped checkpoints missing: .*height_seed0\.pt"):
         run_quickstart(cfg, stream=io.StringIO())
     assert not (tmp_path / "qs").exists()
+
+
+def _installed(monkeypatch, tmp_path):
+    """As from an installed wheel: no source checkout, an empty current directory."""
+    import prism_rl.eval.quickstart as quickstart
+
+    monkeypatch.setattr(quickstart, "checkout_root", lambda: None)
+    monkeypatch.chdir(tmp_path)
+    return quickstart
+
+
+def test_installed_without_checkpoints_says_where_to_get_them_and_runs_the_demo(tmp_path, monkeypatch):
+    quickstart = _installed(monkeypatch, tmp_path)
+    ran = []
+    monkeypatch.setattr(quickstart, "_run_stages", lambda stages, *args: ran.extend(s.name for s in stages))
+    stream = io.StringIO()
+    cfg = load_config("smoke", ["out=qs"])
+    assert cfg.shipped.checkpoint_dir() == tmp_path / "docs/results/checkpoints"
+    run_quickstart(cfg, stream=stream)
+    first = stream.getvalue().splitlines()[0]
+    assert first.startswith(f"[quickstart] part 1 skipped: no trained checkpoints at {tmp_path}/docs/results/"
+                            "checkpoints (shipped.checkpoints=auto")
+    assert "get docs/results/checkpoints/ from the prism-rl repository and pass shipped.checkpoints=<that folder>" in first
+    assert first.endswith("; running the wiring demo")
+    assert ran == [s.name for s in demo_stages(cfg)] and not (tmp_path / "qs" / "shipped").exists()
+    with pytest.raises(ValueError, match=r"part 1 skipped: .*; demo\.enabled=false: nothing to run"):
+        run_quickstart(load_config("smoke", ["out=qs", "demo.enabled=false"]), stream=io.StringIO())
+
+
+def test_installed_reads_checkpoints_under_the_current_directory(tmp_path, monkeypatch):
+    _installed(monkeypatch, tmp_path)
+    (tmp_path / "docs/results/checkpoints").mkdir(parents=True)
+    cfg = load_config("smoke", ["out=qs"])
+    assert cfg.shipped.not_published() is None  # the folder is there: its files are checked
+    with pytest.raises(ValueError, match=r"shipped checkpoints missing: .*docs/results/checkpoints/height_seed0\.pt"):
+        run_quickstart(cfg, stream=io.StringIO())
 
 
 def test_out_is_refused_unless_empty_or_the_quickstarts_own(tmp_path):
