@@ -1,0 +1,357 @@
+"""The learner protocol: ``python -m prism_rl.bench robustness``, a measure of a learner, not of a seed.
+
+A PPO learner whose runs land in a fast or a slow ("stalled") mode by the seed cannot compare inputs:
+two seeds per arm say more about the modes than about the arms. The protocol trains every
+``(config, arm, seed)`` of ``conf/bench/robustness.yaml`` for one short budget (with the LR schedule
+of that budget) and reads each run the same way:
+
+- **held-out success**: ``final_episodes`` deterministic episodes of the fixed evaluation list
+  (scenario seeds ``eval.seed + 1 + i``, :func:`prism_rl.train.bench.final_evaluation`), with the
+  human-collision, obstacle-collision and timeout rates;
+- **training-window success**: the mean over the updates whose frames lie in ``window`` of the
+  success rate of the last ``episode_window`` training episodes (``metrics.jsonl``), with the
+  window's timeout and human-collision rates;
+- **slow**: a seed whose training-window success is ``<= slow_threshold``.
+
+Per ``(config, arm)`` the report gives the number of seeds and of slow seeds, the mean held-out success
+with a Student-t interval across seeds, and each arm's difference from ``height`` (Welch's t interval
+across seeds; seeds of two arms are not paired). Run directories: ``<runs>/<config>/<arm>_seed<k>``
+(``resume=auto``: a killed run continues, a finished one is only read). Outputs in ``--out``:
+``results.json`` (every run and every aggregate), ``results.md`` (the table), ``curves.png``.
+
+Two processes may share the machine when their ``--seeds`` or ``--configs`` are disjoint (each run
+directory has one writer); ``--report-only`` then reads everything that exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prism_rl.io import atomic_write_text
+
+__all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "summarise", "main"]
+
+#: the final evaluation's rates kept per run
+FINAL_RATES = ("success_rate", "collision_human_rate", "collision_obstacle_rate", "timeout_rate")
+#: the training-window rates kept per run (``metrics.jsonl`` columns without the ``episode/`` prefix)
+WINDOW_RATES = ("success_rate", "timeout_rate", "collision_human_rate")
+
+
+class ProtocolConfig:
+    """``conf/bench/robustness.yaml``, checked: every problem names the field and what is allowed."""
+
+    FIELDS = ("frames", "window", "slow_threshold", "final_episodes", "regime", "seeds", "arms", "common", "configs")
+
+    def __init__(self, values: Mapping[str, Any]):
+        from prism_rl.models.height import VARIANTS
+
+        unknown = sorted(set(values) - set(self.FIELDS))
+        missing = sorted(set(self.FIELDS) - set(values))
+        problems = [f"unknown field(s) {unknown}; known: {', '.join(self.FIELDS)}"] if unknown else []
+        problems += [f"missing field(s) {missing}"] if missing else []
+        if problems:
+            raise ValueError("robustness protocol: " + "; ".join(problems))
+        self.frames = values["frames"]
+        self.window = list(values["window"])
+        self.slow_threshold = values["slow_threshold"]
+        self.final_episodes = values["final_episodes"]
+        self.regime = values["regime"]
+        self.seeds = list(values["seeds"])
+        self.arms = list(values["arms"])
+        self.common = [str(o) for o in values["common"]]
+        self.configs = {str(k): [str(o) for o in v] for k, v in dict(values["configs"]).items()}
+
+        def need(ok: bool, field: str, what: str) -> None:
+            if not ok:
+                problems.append(f"{field}={values[field]!r} {what}")
+
+        integer = (int, np.integer)
+        need(isinstance(self.frames, integer) and self.frames >= 1, "frames", "must be an integer >= 1")
+        need(len(self.window) == 2 and all(isinstance(w, (int, float)) for w in self.window)
+             and 0 <= self.window[0] <= self.window[1], "window", "must be [first frame, last frame], first <= last")
+        need(isinstance(self.slow_threshold, (int, float)) and 0 <= self.slow_threshold <= 1, "slow_threshold",
+             "must lie in [0, 1]")
+        need(isinstance(self.final_episodes, integer) and self.final_episodes >= 1, "final_episodes",
+             "must be an integer >= 1")
+        need(all(isinstance(s, integer) and s >= 0 for s in self.seeds) and len(set(self.seeds)) == len(self.seeds),
+             "seeds", "must be distinct integers >= 0")
+        need(all(a in VARIANTS for a in self.arms), "arms", f"must be policy variants of {', '.join(VARIANTS)}")
+        need(bool(self.configs), "configs", "must name at least one config")
+        if problems:
+            raise ValueError("robustness protocol: " + "; ".join(problems))
+
+    def select(self, configs: Sequence[str] | None = None, arms: Sequence[str] | None = None,
+               seeds: Sequence[int] | None = None) -> tuple[list[str], list[str], list[int]]:
+        """The chosen subsets (None: all); an unknown name is a ``ValueError`` listing the known ones."""
+        from prism_rl.models.height import VARIANTS
+
+        configs = list(self.configs) if configs is None else list(configs)
+        bad = [c for c in configs if c not in self.configs]
+        if bad:
+            raise ValueError(f"--configs {bad} unknown; known: {', '.join(self.configs)}")
+        arms = self.arms if arms is None else list(arms)
+        bad = [a for a in arms if a not in VARIANTS]
+        if bad:
+            raise ValueError(f"--arms {bad} unknown; allowed: {', '.join(VARIANTS)}")
+        seeds = self.seeds if seeds is None else list(seeds)
+        if any(s < 0 for s in seeds):
+            raise ValueError(f"--seeds {seeds} must be integers >= 0")
+        return configs, arms, seeds
+
+
+def load_protocol(path: str | Path | None = None) -> ProtocolConfig:
+    """The protocol of ``path`` (default: the packaged ``conf/bench/robustness.yaml``)."""
+    from omegaconf import OmegaConf
+
+    if path is None:
+        from prism_rl import CONF_DIR
+
+        path = Path(CONF_DIR) / "bench" / "robustness.yaml"
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"robustness protocol {path}: no such file")
+    return ProtocolConfig(OmegaConf.to_container(OmegaConf.load(path), resolve=True))
+
+
+def run_overrides(protocol: ProtocolConfig, config: str, arm: str, seed: int, extra: Sequence[str] = ()) -> list[str]:
+    """The ``prism-train`` overrides of one run (what ``prism-train`` itself would be given)."""
+    return [f"regime={protocol.regime}", f"policy={arm}", f"seed={seed}", f"total_frames={protocol.frames}",
+            f"run_name={arm}_seed{seed}", "resume=auto", *protocol.common, *protocol.configs[config], *extra]
+
+
+def window_rates(rows: Sequence[Mapping[str, Any]], window: Sequence[float]) -> dict[str, float] | None:
+    """Mean training-window rates over the ``metrics.jsonl`` rows with ``window[0] <= frames <= window[1]``
+    (None when no row lies there: the run has not got that far)."""
+    inside = [r for r in rows if window[0] <= r["frames"] <= window[1] and "episode/success_rate" in r]
+    if not inside:
+        return None
+    return {name: float(np.mean([r[f"episode/{name}"] for r in inside])) for name in WINDOW_RATES}
+
+
+def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
+    """One run's protocol figures (None while it has not reached ``frames`` or has no final evaluation)."""
+    metrics = run_dir / "metrics.jsonl"
+    final = run_dir / "final_eval.json"
+    if not metrics.is_file() or not final.is_file():
+        return None
+    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    ev = json.loads(final.read_text())
+    if not rows or rows[-1]["frames"] < protocol.frames or ev["frames"] != rows[-1]["frames"]:
+        return None
+    window = window_rates(rows, protocol.window)
+    out = {"frames": rows[-1]["frames"], "final_episodes": ev["episodes"],
+           **{f"final_{k}": ev[k] for k in FINAL_RATES},
+           **{f"window_{k}": (window or {}).get(k, float("nan")) for k in WINDOW_RATES}}
+    out["slow"] = bool(window is not None and window["success_rate"] <= protocol.slow_threshold)
+    out["curve"] = [[r["frames"], r["episode/success_rate"]] for r in rows if "episode/success_rate" in r]
+    evals = run_dir / "eval.jsonl"
+    if evals.is_file():
+        out["eval_curve"] = [[e["frames"], e["success_rate"]] for e in
+                             (json.loads(line) for line in evals.read_text().splitlines() if line.strip())]
+    return out
+
+
+def _mean_ci(values: Sequence[float]) -> dict[str, Any]:
+    from prism_rl.eval.stats import t_interval
+
+    v = [x for x in values if math.isfinite(x)]
+    if not v:
+        return {"mean": float("nan"), "low": float("nan"), "high": float("nan"), "n": 0}
+    lo, hi = t_interval(v) if len(v) >= 2 else (float("nan"), float("nan"))
+    return {"mean": float(np.mean(v)), "low": lo, "high": hi, "n": len(v)}
+
+
+def _welch(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """Mean of ``a`` minus mean of ``b`` with Welch's 95 % t interval (NaN bounds with < 2 seeds a side)."""
+    from scipy.stats import ttest_ind
+
+    diff = float(np.mean(a) - np.mean(b)) if len(a) and len(b) else float("nan")
+    if len(a) < 2 or len(b) < 2 or (np.std(a) == 0 and np.std(b) == 0):
+        return {"diff": diff, "low": float("nan"), "high": float("nan")}
+    ci = ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    return {"diff": diff, "low": float(ci.low), "high": float(ci.high)}
+
+
+def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> dict[str, dict[str, Any]]:
+    """``runs[config][arm][seed]`` (:func:`read_run` figures) -> per config and arm: seeds, slow seeds,
+    held-out and training-window figures (mean and Student-t interval across seeds), and ``vs_height``
+    (Welch's interval of the held-out success difference from ``height`` of the same config)."""
+    out: dict[str, dict[str, Any]] = {}
+    for config, arms in runs.items():
+        out[config] = {}
+        for arm, seeds in arms.items():
+            rows = [seeds[s] for s in sorted(seeds)]
+            entry = {"seeds": sorted(seeds), "slow_seeds": [s for s in sorted(seeds) if seeds[s]["slow"]]}
+            for name in [f"final_{k}" for k in FINAL_RATES] + [f"window_{k}" for k in WINDOW_RATES]:
+                entry[name] = _mean_ci([r[name] for r in rows])
+            out[config][arm] = entry
+        if "height" in arms:
+            base = [arms["height"][s]["final_success_rate"] for s in sorted(arms["height"])]
+            for arm, seeds in arms.items():
+                if arm != "height":
+                    out[config][arm]["vs_height"] = _welch(
+                        [seeds[s]["final_success_rate"] for s in sorted(seeds)], base)
+    return out
+
+
+def _fmt(ci: Mapping[str, Any]) -> str:
+    if not math.isfinite(ci["mean"]):
+        return "-"
+    if not math.isfinite(ci["low"]):
+        return f"{ci['mean']:.3f}"
+    return f"{ci['mean']:.3f} [{ci['low']:.3f}, {ci['high']:.3f}]"
+
+
+def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig, command: str) -> str:
+    """The protocol table: one row per config and arm."""
+    lo, hi = (f"{w / 1e6:g}e6" for w in protocol.window)
+    lines = [
+        "| config | arm | seeds | slow seeds | held-out success | vs height | human coll. | timeouts | "
+        f"window success ({lo}-{hi}) | window timeouts | window human coll. |",
+        "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for config, arms in summary.items():
+        for arm, e in arms.items():
+            vs = e.get("vs_height")
+            vs_txt = "-" if vs is None else (f"{vs['diff']:+.3f}" + (
+                f" [{vs['low']:+.3f}, {vs['high']:+.3f}]" if math.isfinite(vs["low"]) else ""))
+            lines.append(
+                f"| {config} | {arm} | {len(e['seeds'])} ({', '.join(map(str, e['seeds']))}) | "
+                f"{len(e['slow_seeds'])}{' (' + ', '.join(map(str, e['slow_seeds'])) + ')' if e['slow_seeds'] else ''} | "
+                f"{_fmt(e['final_success_rate'])} | {vs_txt} | {_fmt(e['final_collision_human_rate'])} | "
+                f"{_fmt(e['final_timeout_rate'])} | {_fmt(e['window_success_rate'])} | "
+                f"{_fmt(e['window_timeout_rate'])} | {_fmt(e['window_collision_human_rate'])} |")
+    lines += ["", f"{protocol.frames:,} frames per run (`{protocol.regime}` regime); held-out: "
+              f"{protocol.final_episodes} episodes of the fixed evaluation list, deterministic actions; "
+              f"window: mean over the updates between {lo} and {hi} frames of the success rate of the last "
+              f"training episodes; slow: window success <= {protocol.slow_threshold}. Intervals: Student-t "
+              "across seeds (95 %); vs height: Welch's t interval of the difference across seeds.", "",
+              "```", command, "```", ""]
+    return "\n".join(lines)
+
+
+def plot(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]], protocol: ProtocolConfig,
+         path: Path) -> None:
+    """Training-window success against frames: a panel per config, a colour per arm, a line per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    configs = list(runs)
+    cols = min(3, len(configs))
+    rows = math.ceil(len(configs) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False, sharey=True)
+    arms = sorted({a for c in runs.values() for a in c})
+    for ax, config in zip(axes.ravel(), configs):
+        for arm, seeds in runs[config].items():
+            colour = f"C{arms.index(arm)}"
+            curves = [np.asarray(r["curve"], dtype=float).reshape(-1, 2) for _, r in sorted(seeds.items())]
+            for i, curve in enumerate(c for c in curves if len(c)):
+                ax.plot(curve[:, 0] / 1e6, curve[:, 1], color=colour, lw=0.9, alpha=0.8, label=arm if i == 0 else None)
+        ax.axhline(protocol.slow_threshold, color="grey", lw=0.8, ls="--")
+        ax.axvspan(protocol.window[0] / 1e6, protocol.window[1] / 1e6, color="grey", alpha=0.12)
+        ax.set_title(config, fontsize=10)
+        ax.set_xlabel("frames (millions)")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    for ax in axes.ravel()[len(configs):]:
+        ax.axis("off")
+    axes[0, 0].set_ylabel("training-window success")
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def train_and_evaluate(protocol: ProtocolConfig, config: str, arm: str, seed: int, run_dir: Path,
+                       extra: Sequence[str] = ()) -> None:
+    """Train one run to ``protocol.frames`` (continuing a killed one) and write ``final_eval.json``."""
+    from prism_rl.train.bench import final_evaluation
+    from prism_rl.train.config import compose_config
+    from prism_rl.train.ppo import PolicyTrainer
+
+    cfg = compose_config(run_overrides(protocol, config, arm, seed, extra))
+    final = run_dir / "final_eval.json"
+    if final.is_file() and read_run(run_dir, protocol) is not None:
+        return
+    with PolicyTrainer(cfg, run_dir) as trainer:
+        trainer.train()
+        ev = final_evaluation(trainer, protocol.final_episodes)
+        atomic_write_text(final, json.dumps({"frames": trainer.frames, **ev}, indent=1) + "\n")
+    print(f"[robustness] {config} {arm} seed {seed}: held-out success {ev['success_rate']:.3f} "
+          f"({protocol.final_episodes} episodes)", flush=True)
+
+
+def collect(protocol: ProtocolConfig, runs_dir: Path, configs, arms, seeds) -> dict:
+    runs: dict[str, dict[str, dict[int, dict]]] = {}
+    for config in configs:
+        for arm in arms:
+            for seed in seeds:
+                r = read_run(runs_dir / config / f"{arm}_seed{seed}", protocol)
+                if r is not None:
+                    runs.setdefault(config, {}).setdefault(arm, {})[seed] = r
+    return runs
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """``python -m prism_rl.bench robustness [--configs ...] [--arms ...] [--seeds ...] [--report-only]``."""
+    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench robustness", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--protocol", default=None, help="protocol YAML (default: conf/bench/robustness.yaml)")
+    ap.add_argument("--configs", nargs="+", default=None, help="configs of the protocol to run (default: all)")
+    ap.add_argument("--arms", nargs="+", default=None, help="policy variants (default: the protocol's arms)")
+    ap.add_argument("--seeds", nargs="+", type=int, default=None, help="training seeds (default: the protocol's)")
+    ap.add_argument("--set", nargs="*", default=[], help="extra prism-train overrides of every run")
+    ap.add_argument("--runs", default="outputs/policy/robustness", help="run directories: <runs>/<config>/<arm>_seed<k>")
+    ap.add_argument("--out", default="docs/learning/robustness", help="results.json, results.md, curves.png")
+    ap.add_argument("--report-only", action="store_true", help="train nothing: report the finished runs")
+    args = ap.parse_args(argv)
+    try:
+        protocol = load_protocol(args.protocol)
+        configs, arms, seeds = protocol.select(args.configs, args.arms, args.seeds)
+        if not args.report_only:  # every run's config is checked before the first one trains
+            from prism_rl.train.config import compose_config
+
+            for config in configs:
+                for arm in arms:
+                    compose_config(run_overrides(protocol, config, arm, seeds[0], args.set))
+    except (ValueError, FileNotFoundError) as err:
+        raise SystemExit(f"python -m prism_rl.bench robustness: error: {err}") from None
+    runs_dir, out_dir = Path(args.runs), Path(args.out)
+    if not args.report_only:
+        for seed in seeds:
+            for config in configs:
+                for arm in arms:
+                    train_and_evaluate(protocol, config, arm, seed, runs_dir / config / f"{arm}_seed{seed}", args.set)
+    # the report covers every config, arm and seed of the protocol that has finished
+    from prism_rl.models.height import VARIANTS
+
+    all_configs, all_arms = list(protocol.configs), list(VARIANTS)
+    found_seeds = sorted({int(p.name.rsplit("_seed", 1)[1]) for p in runs_dir.glob("*/*_seed*")
+                          if p.name.rsplit("_seed", 1)[1].isdigit()})
+    runs = collect(protocol, runs_dir, all_configs, all_arms, found_seeds)
+    command = "python -m prism_rl.bench robustness " + " ".join(sys.argv[1:] if argv is None else argv)
+    summary = summarise(runs)
+    payload = {"command": command, "protocol": {f: getattr(protocol, f) for f in ProtocolConfig.FIELDS},
+               "summary": summary,
+               "runs": {c: {a: {str(s): {k: v for k, v in r.items() if "curve" not in k} for s, r in seeds_.items()}
+                            for a, seeds_ in arms_.items()} for c, arms_ in runs.items()}}
+    if runs:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=1) + "\n")
+        atomic_write_text(out_dir / "results.md", markdown(summary, protocol, command))
+        plot(runs, protocol, out_dir / "curves.png")
+        print(markdown(summary, protocol, command))
+    else:
+        print("[robustness] no finished run to report yet")
+    return payload

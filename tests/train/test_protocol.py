@@ -1,0 +1,104 @@
+"""The learner protocol (``python -m prism_rl.bench robustness``): its config checks, how it reads a run
+(training window, slow seeds), its statistics, and a tiny end-to-end protocol on the real env."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import t as student_t
+
+from prism_rl.train.protocol import ProtocolConfig, load_protocol, main, run_overrides, summarise, window_rates
+
+TINY = {
+    "frames": 128, "window": [64, 128], "slow_threshold": 0.2, "final_episodes": 3, "regime": "paper",
+    "seeds": [0, 1], "arms": ["height", "vis"],
+    "common": ["ppo.num_envs=4", "ppo.rollout_steps=16", "ppo.epochs=1", "ppo.minibatches=2", "eval.every=0",
+               "progress=false", "logger=none"],
+    "configs": {"base": [], "vnorm": ["ppo.reward_scaling=true", "ppo.clip_value=false"]},
+}
+
+
+def test_the_shipped_protocol_loads_and_every_config_composes():
+    from prism_rl.train.config import compose_config
+
+    protocol = load_protocol()
+    assert protocol.frames == 1_500_000 and protocol.window == [1_250_000, 1_500_000]
+    assert {"baseline", "vnorm", "timeaware", "scaled", "combined"} <= set(protocol.configs)
+    for name in protocol.configs:
+        cfg = compose_config(run_overrides(protocol, name, "oracle_vis", 3))
+        assert cfg.total_frames == 1_500_000 and cfg.seed == 3 and cfg.policy.variant == "oracle_vis"
+        assert cfg.env["regime"] == "paper" and cfg.resume == "auto"
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("window", [10, 5], "window=.*first <= last"),
+    ("slow_threshold", 1.5, r"slow_threshold=1.5 must lie in \[0, 1\]"),
+    ("arms", ["height", "hieght"], "arms=.*must be policy variants of height, prism, oracle"),
+    ("seeds", [0, 0], "seeds=.*distinct"),
+    ("frames", 0, "frames=0 must be an integer >= 1"),
+])
+def test_bad_protocol_names_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        ProtocolConfig({**TINY, field: value})
+    with pytest.raises(ValueError, match="unknown field.*'episodes'"):
+        ProtocolConfig({**TINY, "episodes": 3})
+
+
+def test_bad_selection_is_refused_before_any_work(tmp_path, capsys):
+    path = tmp_path / "p.yaml"
+    path.write_text(json.dumps(TINY))
+    with pytest.raises(SystemExit, match=r"--configs \['nope'\] unknown; known: base, vnorm"):
+        main(["--protocol", str(path), "--configs", "nope", "--runs", str(tmp_path / "runs")])
+    with pytest.raises(SystemExit, match=r"--arms \['orcale'\] unknown"):
+        main(["--protocol", str(path), "--arms", "orcale", "--runs", str(tmp_path / "runs")])
+    assert not (tmp_path / "runs").exists()
+
+
+def test_window_rates_average_the_rows_inside_the_window():
+    rows = [{"frames": f, "episode/success_rate": s, "episode/timeout_rate": 0.1, "episode/collision_human_rate": h}
+            for f, s, h in [(50, 0.0, 0.9), (100, 0.2, 0.5), (150, 0.4, 0.3), (200, 0.9, 0.0)]]
+    rates = window_rates(rows, [100, 150])
+    assert rates == pytest.approx({"success_rate": 0.3, "timeout_rate": 0.1, "collision_human_rate": 0.4})
+    assert window_rates(rows, [300, 400]) is None
+
+
+def test_summary_counts_slow_seeds_and_gives_student_t_and_welch_intervals():
+    def run(final, window):
+        return {"final_success_rate": final, "final_collision_human_rate": 0.1, "final_collision_obstacle_rate": 0.0,
+                "final_timeout_rate": 0.0, "window_success_rate": window, "window_timeout_rate": 0.0,
+                "window_collision_human_rate": 0.0, "slow": window <= 0.2}
+
+    runs = {"c": {"height": {0: run(0.8, 0.5), 1: run(0.6, 0.1), 2: run(0.7, 0.4)},
+                  "oracle": {0: run(0.9, 0.6), 1: run(0.85, 0.5)}}}
+    s = summarise(runs)["c"]
+    assert s["height"]["slow_seeds"] == [1] and s["oracle"]["slow_seeds"] == []
+    half = student_t.ppf(0.975, 2) * np.std([0.8, 0.6, 0.7], ddof=1) / np.sqrt(3)
+    assert s["height"]["final_success_rate"]["mean"] == pytest.approx(0.7)
+    assert s["height"]["final_success_rate"]["high"] == pytest.approx(0.7 + half)
+    vs = s["oracle"]["vs_height"]
+    assert vs["diff"] == pytest.approx(0.175) and vs["low"] < vs["diff"] < vs["high"]
+    assert "vs_height" not in s["height"]
+
+
+def test_tiny_protocol_trains_evaluates_and_reports(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_text(json.dumps(TINY))
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    args = ["--protocol", str(path), "--runs", str(runs), "--out", str(out), "--seeds", "0", "1"]
+    payload = main(args + ["--configs", "base"])
+    for arm in ("height", "vis"):
+        for seed in (0, 1):
+            ev = json.loads((runs / "base" / f"{arm}_seed{seed}" / "final_eval.json").read_text())
+            assert ev["frames"] == 128 and ev["episodes"] == 3
+    entry = payload["summary"]["base"]["vis"]
+    assert entry["seeds"] == [0, 1] and "vs_height" in entry
+    table = (out / "results.md").read_text()
+    assert "| base | height | 2 (0, 1) |" in table and "| base | vis | 2 (0, 1) |" in table
+    assert (out / "curves.png").stat().st_size > 0
+    # a second call trains nothing: the finished runs are read as they are
+    mtime = (runs / "base" / "height_seed0" / "final_eval.json").stat().st_mtime_ns
+    again = main(args + ["--configs", "base", "--report-only"])
+    assert (runs / "base" / "height_seed0" / "final_eval.json").stat().st_mtime_ns == mtime
+    assert json.dumps(again["summary"]) == json.dumps(payload["summary"])  # NaN-safe comparison
