@@ -37,6 +37,7 @@ planner:                  # prism_rl.headroom.planner.PlannerConfig (every field
   field_penalty: 4.0
   field_blocked: 1000.0
   tile_spacing: 30.0
+  visibility: known       # known: told who sees the robot | unknown: every human gets the prior's more likely label
 
 sweep_name: default
 cell: ${crowd_model_name:${crowd_model}}_${env_tag:${env}}   # e.g. true_train_vis0.2_goal7-9, nominal_more_crowded_paper

@@ -33,7 +33,9 @@ Plan (every ``replan_every`` steps, per env):
    The best candidate's actions are executed until the next replan.
 
 The planner reads the simulator's state (positions, velocities, goals, who sees the robot, boxes):
-every crowd model has the same privileged knowledge except mu. Plain numpy + pyrvo, no torch.
+every crowd model has the same privileged knowledge except mu. With ``visibility="unknown"`` it is
+not told who sees the robot and predicts every human with the prior's more likely label
+(:func:`predicted_blind`), so ``true`` - ``nominal`` is the value of mu without that knowledge. Plain numpy + pyrvo, no torch.
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ from prism_rl.sim.scenario import wall_boxes
 #: crowd models the planner can use, in report order
 CROWD_MODELS = ("true", "nominal", "constant_velocity", "estimated")
 PREDICTIONS = ("per_candidate", "shared")
+#: what the planner is told of who sees the robot (``planner.visibility``)
+VISIBILITIES = ("known", "unknown")
 
 
 @dataclass
@@ -82,6 +86,10 @@ class PlannerConfig:
     field_blocked: float = 1000.0
     #: distance between the arena copies inside the planner's RVO2 simulator (> arena + neighbour range)
     tile_spacing: float = 30.0
+    #: ``known``: the planner is told who sees the robot (``Scenario.human_sees_robot``); ``unknown``: it
+    #: predicts every human with the more likely label under the env's ``robot_visible_fraction``
+    #: (all blind below 0.5, all seeing from 0.5), see :func:`predicted_blind`
+    visibility: str = "known"
 
     def validate(self, prefix: str = "planner.") -> "PlannerConfig":
         """Check every field (:class:`~prism_rl.validation.Checker`); one error names each bad field."""
@@ -103,8 +111,25 @@ class PlannerConfig:
         c.require(self.field_blocked >= self.field_penalty, "field_blocked",
                   f"must be >= {prefix}field_penalty={self.field_penalty:g}")
         c.positive("tile_spacing")
+        c.one_of("visibility", VISIBILITIES)
         c.done()
         return self
+
+
+def predicted_blind(cfg: SimConfig, pcfg: PlannerConfig, blind: np.ndarray, num_humans: int) -> np.ndarray:
+    """The humans the planner's crowd model moves as blind to the robot.
+
+    ``visibility="known"``: the true ``blind`` indices. ``unknown``: one label for everyone, the more
+    likely one under the prior ``cfg.robot_visible_fraction`` (the maximum a-posteriori guess without
+    an observation): every human blind when the fraction is below 0.5, none otherwise. Blind is
+    also the cautious guess where it is chosen: a planner that expects no one to make way keeps its
+    distance from everyone.
+    """
+    if pcfg.visibility == "known":
+        return np.asarray(blind, dtype=np.int64)
+    if cfg.robot_visible_fraction < 0.5:
+        return np.arange(num_humans, dtype=np.int64)
+    return np.zeros(0, dtype=np.int64)
 
 
 # ================================================================================ robot rollout
@@ -456,7 +481,8 @@ class MPCPlanner:
     def _start(self, world, i: int) -> None:
         crowd, h = world.crowd, int(world.crowd.num_humans[i])
         boxes = world.boxes[i, world.num_walls: world.num_static[i]].copy()
-        self.plans[i] = EnvPlan(self.cfg, self.pcfg, boxes, world.robot_goal[i].copy(), h, crowd.blind[i], self.targets)
+        blind = predicted_blind(self.cfg, self.pcfg, crowd.blind[i], h)
+        self.plans[i] = EnvPlan(self.cfg, self.pcfg, boxes, world.robot_goal[i].copy(), h, blind, self.targets)
         self.episodes[i] = int(world.episode_index[i])
 
     def _replan(self, world, i: int, mu: np.ndarray | None) -> None:

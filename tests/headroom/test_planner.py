@@ -146,3 +146,30 @@ def test_a_finished_cell_is_kept_and_another_config_refused(tmp_path):
     assert again["seconds"] == first["seconds"]  # read back, not re-run
     with pytest.raises(FileExistsError, match="another config"):
         run_cell({**cell, "episodes": 3}, tmp_path)
+
+
+def test_unknown_visibility_predicts_the_priors_more_likely_label():
+    from prism_rl.headroom.planner import predicted_blind
+
+    blind = np.array([1, 3])
+    known, unknown = PlannerConfig(visibility="known"), PlannerConfig(visibility="unknown")
+    for fraction, expected in ((0.2, [0, 1, 2, 3, 4]), (0.49, [0, 1, 2, 3, 4]), (0.5, []), (1.0, [])):
+        cfg = make_config("train", robot_visible_fraction=fraction)
+        assert predicted_blind(cfg, known, blind, 5).tolist() == [1, 3]
+        assert predicted_blind(cfg, unknown, blind, 5).tolist() == expected
+    with pytest.raises(ValueError, match=r"planner.visibility='maybe'.*known, unknown"):
+        PlannerConfig(visibility="maybe").validate()
+
+
+def test_unknown_visibility_changes_the_plan_only_for_humans_it_mislabels():
+    """A seeing human (who makes way) under a 0.2-visibility prior: `unknown` plans as if it were blind."""
+    kw = dict(robot_visible_fraction=0.2)
+    plans = {}
+    for visibility in ("known", "unknown"):
+        env = CrowdNavEnv(num_envs=1, setting="custom", seed=0, scenarios=[head_on(0.5, seen=True)], **EMPTY, **kw)
+        planner = PlannerPolicy(env, "true", PlannerConfig(visibility=visibility)).planner
+        env.reset()
+        planner._start(env.world, 0)
+        plans[visibility] = planner.plans[0].predictor.blind.tolist()
+        env.close()
+    assert plans == {"known": [], "unknown": [0]}
