@@ -5,6 +5,8 @@
   statistics, then the outcome rates.
 - ``prism-rl headroom [hydra overrides]`` / ``prism-rl headroom-report <sweep dir>``: what knowing
   each pedestrian's stiffness is worth to a model-predictive planner (:mod:`prism_rl.headroom`).
+- ``prism-rl encoder-stats CHECKPOINT [--dataset DIR]``: the statistics of ``z`` that
+  ``policy.input_scaling=standard`` reads, added to an encoder checkpoint (:mod:`prism_rl.train.style_stats`).
 - ``prism-rl quickstart [--out outputs/quickstart] [--smoke] [key=value ...]``: Table 2 from the
   shipped trained checkpoints, then the whole pipeline from scratch as a wiring demo
   (:mod:`prism_rl.eval.quickstart`, budgets in ``conf/quickstart/``).
@@ -65,6 +67,10 @@ def main(argv: list[str] | None = None) -> None:
         from prism_rl.headroom.cli import report_main
 
         return report_main(argv[1:])
+    if argv[:1] == ["encoder-stats"]:
+        from prism_rl.train.style_stats import main as stats_main
+
+        raise SystemExit(stats_main(argv[1:]))
     if argv[:1] == ["quickstart"]:
         from prism_rl.eval.quickstart import main as quickstart_main
 
@@ -78,6 +84,8 @@ def main(argv: list[str] | None = None) -> None:
     ro.add_argument("--seed", type=int, default=0)
     sub.add_parser("headroom", help="model-predictive headroom probe, one cell per Hydra job (conf/headroom.yaml)")
     sub.add_parser("headroom-report", help="headroom table and figure from probe cells")
+    sub.add_parser("encoder-stats", help="add the statistics of z over its training split to an encoder checkpoint "
+                                         "(policy.input_scaling=standard reads them)")
     sub.add_parser("quickstart", help="Table 2 from the shipped checkpoints, then a from-scratch wiring demo "
                                       "(see prism-rl quickstart --help)")
     args = parser.parse_args(argv)

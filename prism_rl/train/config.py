@@ -318,6 +318,15 @@ class TrainConfig:
         if self.policy.variant == "prism" and self.encoder.checkpoint is not None and not Path(
                 self.encoder.checkpoint).is_file():
             c.fail("encoder.checkpoint", ": no such file", self.encoder.checkpoint)
+        elif (self.policy.variant == "prism" and self.encoder.checkpoint is not None
+              and self.policy.input_scaling == "standard"):
+            from prism_rl.train.checkpoint import CheckpointError
+            from prism_rl.train.style_stats import checkpoint_style_statistics
+
+            try:
+                checkpoint_style_statistics(self.encoder.checkpoint)
+            except (ValueError, CheckpointError) as err:
+                c.fail("policy.input_scaling", f"standardises z, but {err}", self.policy.input_scaling)
         if self.policy.action_head != sim.action_space:
             c.fail("policy.action_head", f"needs env.action_space={self.policy.action_head!r} "
                    f"(env.action_space={sim.action_space!r} needs policy.action_head={sim.action_space!r})",

@@ -6,7 +6,8 @@ Table 1 uses), loads (or, with ``data.build_if_missing=true``, builds) the inter
 
 - ``tb/``: TensorBoard: every loss term per step, validation metrics per epoch, the test
   embeddings in the projector (mu as metadata), hyperparameters with the test metrics;
-- ``checkpoint_best.pt``: the weights with the lowest validation objective and their configs,
+- ``checkpoint_best.pt``: the weights with the lowest validation objective and their configs, the
+  statistics of ``z`` over the training split (:mod:`prism_rl.train.style_stats`),
   written atomically, loadable with ``torch.load(..., weights_only=True)``;
   :func:`prism_rl.train.checkpoint.load_encoder` returns the frozen encoder
   (:class:`~prism_rl.models.StandardizedEncoder` around the ``PrismEncoder``) that ``StyleEncoder`` takes;
@@ -48,6 +49,7 @@ from prism_rl.metrics import (
 from prism_rl.models import StandardizedEncoder
 from prism_rl.objectives import TERMS, PrismLoss
 from prism_rl.train.checkpoint import encoder_payload, load_encoder_checkpoint, plain_config, save_checkpoint
+from prism_rl.train.style_stats import style_statistics, with_style_statistics
 from prism_rl.train.encoder_config import EncoderTrainConfig, config_from_dict
 from prism_rl.train.phase1 import (
     CHECKPOINT_NAME,
@@ -230,6 +232,11 @@ def train(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = N
         best = load_encoder_checkpoint(ckpt_path, map_location=device)
         summary = _test_best(run, cfg, encoder, loss, best, best_epoch=best_epoch, step=step, history=history,
                              train_seconds=train_seconds)
+        # the statistics of z over the training split, for policies that standardise it
+        encoder.load_state_dict(best["state_dict"])
+        mean, std, count = style_statistics(encoder, data["train"], cfg.eval.batch_frames)
+        save_checkpoint(ckpt_path, with_style_statistics(
+            best, mean.cpu(), std.cpu(), {"dataset": str(cfg.data.path), "split": "train", "targets": count}))
     finally:
         run.close()
     return summary

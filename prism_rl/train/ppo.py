@@ -266,6 +266,11 @@ class PolicyTrainer:
                              f"('observation', 'humans') rows have {shapes['humans']} values")
         cfg.policy.validate()
         self.net = HeightActorCritic(cfg.policy, action_spec).to(self.device)
+        if cfg.policy.variant == "prism" and cfg.policy.input_scaling == "standard" and cfg.encoder.checkpoint:
+            from prism_rl.train.style_stats import checkpoint_style_statistics
+
+            # z standardised with the encoder's statistics (an untrained encoder keeps mean 0, std 1)
+            self.net.embedding.set_style_statistics(*checkpoint_style_statistics(cfg.encoder.checkpoint))
         self.signature = {**self.net.signature(), "encoder": encoder_signature(self.encoder)}
 
         # fused: one kernel for every parameter (the per-tensor loop was ~2 % of an update on the CPU)
