@@ -6,16 +6,29 @@ checkpoint, dataset file, table and record of prism-rl is written through these 
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
 import os
+import re
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_torch_save", "file_sha256",
-           "content_sha256"]
+           "content_sha256", "DiskWriteError", "read_jsonl", "remove_stale_temps", "TEMP_PATTERN"]
+
+#: the temporary files of :func:`atomic_write_bytes` (``.<name>.tmp-<pid>``): what a kill mid-write leaves
+TEMP_PATTERN = re.compile(r"^\..+\.tmp-\d+$")
+#: errors of a full disk, a quota or a file-size limit (``ulimit -f``)
+_NO_ROOM = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
+
+
+class DiskWriteError(OSError):
+    """A write refused by the machine (disk full, quota, file-size limit): the message names the file
+    and says that its previous version is kept."""
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -29,6 +42,12 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as err:
+        if err.errno in _NO_ROOM:
+            kept = "its previous version is kept" if path.exists() else "nothing was written there"
+            raise DiskWriteError(err.errno, f"cannot write {path} ({len(data)} bytes): {os.strerror(err.errno)} "
+                                 f"({kept}); free some space or raise the limit, then run again") from err
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()
@@ -102,3 +121,46 @@ def _feed(digest, obj: Any) -> None:
         digest.update(f"array:{a.dtype}:{a.shape}:".encode() + a.tobytes())
     else:
         digest.update(f"{type(obj).__name__}:{obj!r}".encode())
+
+
+def read_jsonl(path: str | os.PathLike, *, warn: bool = True) -> list[Any]:
+    """The records of a JSON-lines file (``metrics.jsonl``, ``eval.jsonl``), blank lines skipped.
+
+    A last line that does not parse (what a kill during an append leaves) is dropped, with a warning
+    on stderr naming the file and line; a bad line before the last is an error.
+
+    Raises:
+        ValueError: ``path``, the line number and why, for a bad line that is not the last.
+    """
+    path = Path(path)
+    lines = path.read_text(encoding="utf-8", errors="replace").split("\n")
+    numbered = [(i + 1, line) for i, line in enumerate(lines) if line.strip()]
+    rows = []
+    for k, (number, line) in enumerate(numbered):
+        try:
+            rows.append(json.loads(line))
+        except ValueError as err:
+            if k == len(numbered) - 1:
+                if warn:
+                    print(f"warning: {path}:{number}: dropped a torn last line ({len(line)} characters that "
+                          f"are not a JSON record: {err.msg}; a process was killed while appending it)",
+                          file=sys.stderr)
+                break
+            raise ValueError(f"{path}:{number}: not a JSON record ({err.msg}); only a torn last line is "
+                             "dropped, this one is followed by others") from None
+    return rows
+
+
+def remove_stale_temps(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of interrupted atomic writes (:data:`TEMP_PATTERN`) directly in
+    ``folder``; returns them. Only for a folder whose writer holds its lock (:mod:`prism_rl.runlock`):
+    no other process is writing there."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    removed = []
+    for path in sorted(folder.iterdir()):
+        if TEMP_PATTERN.match(path.name) and path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

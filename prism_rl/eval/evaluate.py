@@ -5,7 +5,9 @@
 identifies the job, see :func:`job_identity`), ``tb/`` (TensorBoard: the summary as scalars, videos)
 and ``videos/episode_<k>.gif`` when rendering.
 
-A job directory is never overwritten by another job: :func:`check_job_dir` refuses a directory whose
+One process at a time writes a job directory: :func:`evaluate` holds its lock
+(:class:`prism_rl.runlock.RunLock`, ``<out_dir>/.lock``) and a second ``prism-eval`` of the same
+directory is refused before it writes anything. A job directory is never overwritten by another job: :func:`check_job_dir` refuses a directory whose
 results came from another checkpoint (or policy, seed, episodes, evaluation seed, env) unless
 ``overwrite=true``; re-running the same job replaces its files.
 """
@@ -26,6 +28,7 @@ from prism_rl.eval.config import CHECKPOINT_VARIANTS, EvaluateConfig, check
 from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize, write_json, write_records_csv
 from prism_rl.eval.policies import PolicyBundle, load_checkpoint_policy, merge_env_config, reference_policy
 from prism_rl.io import file_sha256
+from prism_rl.runlock import RunLock, check_unlocked
 
 __all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir"]
 
@@ -55,11 +58,13 @@ def check_job_dir(cfg: EvaluateConfig, out_dir: str | Path) -> dict[str, Any]:
     """Refuse to write into ``out_dir`` if it holds another job's results; returns :func:`job_identity`.
 
     Raises:
+        RunDirLocked: another live process (``prism-eval``) is writing ``out_dir``.
         FileExistsError: ``out_dir`` holds ``records.csv`` / ``summary.json`` of a job with another
             identity (the message names what differs), or ones without a readable identity, and
             ``cfg.overwrite`` is false.
     """
     out_dir = Path(out_dir)
+    check_unlocked(out_dir, _LOCKED_HINT)
     identity = job_identity(cfg)
     present = [name for name in ("records.csv", "summary.json") if (out_dir / name).exists()]
     if not present or cfg.overwrite:
@@ -79,6 +84,9 @@ def check_job_dir(cfg: EvaluateConfig, out_dir: str | Path) -> dict[str, Any]:
     raise FileExistsError(
         f"{out_dir} already holds {what}. Nothing was overwritten: pass overwrite=true to replace them, or "
         "write elsewhere (sweep_name=<name> or hydra.run.dir=<dir>)")
+
+
+_LOCKED_HINT = "write elsewhere (sweep_name=<name> or hydra.run.dir=<dir>)"
 
 
 def _clear_job_files(out_dir: Path) -> None:
@@ -125,6 +133,17 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
 
     cfg = cfg if isinstance(cfg, EvaluateConfig) else EvaluateConfig.from_dict(cfg)
     out_dir = Path(out_dir)
+    created = not out_dir.exists()
+    lock = RunLock(out_dir, "prism-eval", _LOCKED_HINT).acquire()  # one process per job directory
+    try:
+        return _evaluate(cfg, out_dir, bundle, progress)
+    finally:
+        lock.release()
+        if created and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+
+
+def _evaluate(cfg: EvaluateConfig, out_dir: Path, bundle: PolicyBundle | None, progress: bool) -> dict[str, Any]:
     identity = check_job_dir(cfg, out_dir)
     t0 = time.perf_counter()
     if cfg.num_threads is not None:

@@ -57,7 +57,7 @@ import torch
 
 from prism_rl import keys
 from prism_rl.hparams import flatten_hparams
-from prism_rl.io import atomic_write_text
+from prism_rl.io import atomic_write_text, read_jsonl, remove_stale_temps
 from prism_rl.models.height import HeightActorCritic
 from prism_rl.train.checkpoint import (
     POLICY_FORMAT,
@@ -77,6 +77,7 @@ from prism_rl.train.rollout import (
     evaluate_policy,
     load_frozen_encoder,
 )
+from prism_rl.runlock import RunLock, check_unlocked
 from prism_rl.validation import ConfigError
 
 __all__ = ["PolicyTrainer", "ReturnScaler", "train", "main", "check_run_dir"]
@@ -87,9 +88,14 @@ RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb")
 
 
 def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
-    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error
-    (:func:`resume_point` without the loaded checkpoint)."""
+    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error: the run
+    directory is in use by another process (:class:`prism_rl.runlock.RunDirLocked`), or what
+    :func:`resume_point` refuses."""
+    check_unlocked(run_dir, _LOCKED_HINT)
     return resume_point(cfg, run_dir)[0]
+
+
+_LOCKED_HINT = "choose another run_name"
 
 
 def resume_point(cfg: TrainConfig, run_dir: str | os.PathLike, map_location: str | torch.device = "cpu"
@@ -99,7 +105,8 @@ def resume_point(cfg: TrainConfig, run_dir: str | os.PathLike, map_location: str
 
     Raises:
         FileExistsError: ``resume=false`` and the run has a checkpoint; or no checkpoint but logs of
-            an earlier run (they would mix with this run's).
+            an earlier run (they would mix with this run's; ``resume=auto`` starts such a run afresh,
+            removing them: without a checkpoint there is nothing to continue).
         FileNotFoundError: ``resume=true`` and there is no checkpoint (``resume=auto`` starts fresh then).
         CheckpointError: the checkpoint does not load (:func:`load_policy_checkpoint`).
         ConfigError: ``cfg`` differs from the checkpoint's config (:func:`check_resume_config`).
@@ -117,10 +124,10 @@ def resume_point(cfg: TrainConfig, run_dir: str | os.PathLike, map_location: str
         raise FileNotFoundError(f"resume=true but there is no checkpoint to continue at {last}; "
                                 "resume=auto starts a fresh run when there is none")
     stale = [name for name in RUN_LOGS if (run_dir / name).exists()]
-    if stale:
+    if stale and cfg.resume is False:
         raise FileExistsError(f"{run_dir} holds {', '.join(stale)} of a run that stopped before its first checkpoint "
-                              "(nothing to resume): remove them or choose another run_name, so the logs of two runs "
-                              "do not mix")
+                              "(nothing to resume): pass resume=auto to start it afresh (they are replaced), remove "
+                              "them, or choose another run_name, so the logs of two runs do not mix")
     return None, None
 
 
@@ -232,7 +239,15 @@ class PolicyTrainer:
         self._closed = False
         self._failed = False
         self._created_run_dir = not self.run_dir.exists()
-        self._setup()
+        # one process per run directory: a second one is refused here, a killed one's lock is taken over
+        self.lock = RunLock(self.run_dir, "prism-train", _LOCKED_HINT).acquire()
+        try:
+            self._setup()
+        except BaseException:
+            self.lock.release()
+            if self._created_run_dir and self.run_dir.is_dir() and not any(self.run_dir.iterdir()):
+                self.run_dir.rmdir()
+            raise
 
     # ------------------------------------------------------------------ setup
     def _seed_everything(self, seed: int) -> None:
@@ -307,8 +322,27 @@ class PolicyTrainer:
         else:
             self.gae = GAE(gamma=ppo.gamma, lmbda=ppo.lmbda, value_network=None, average_gae=False)
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._clean_run_dir(fresh=payload is None)
         self._write_config()
         self._setup_logger()
+
+    def _clean_run_dir(self, fresh: bool) -> None:
+        """What a killed run left: temporary files of interrupted atomic writes (no other process writes
+        here: this one holds the lock), and, for a fresh start, the logs of a run that stopped before
+        its first checkpoint (``resume=auto``: nothing to continue, nothing lost)."""
+        import shutil
+
+        removed = remove_stale_temps(self.run_dir) + remove_stale_temps(self.ckpt_dir)
+        if removed:
+            print(f"[prism-train] removed {len(removed)} temporary file(s) of interrupted writes: "
+                  f"{', '.join(p.name for p in removed)}")
+        stale = [name for name in RUN_LOGS if (self.run_dir / name).exists()] if fresh else []
+        if stale:
+            for name in stale:
+                path = self.run_dir / name
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+            print(f"[prism-train] {self.run_dir} holds no checkpoint (the run stopped before its first one): "
+                  f"starting it afresh (resume={self.cfg.resume}; removed {', '.join(stale)})")
 
     def _restore(self, payload: Mapping[str, Any], path: Path) -> None:
         check_signature(payload["signature"], self.signature, path)
@@ -375,10 +409,9 @@ class PolicyTrainer:
         # metrics.jsonl / eval.jsonl: drop lines written after the checkpoint we resumed from
         for name in ("metrics.jsonl", "eval.jsonl"):
             path = self.run_dir / name
-            if path.exists():
-                kept = [line for line in path.read_text().splitlines()
-                        if line.strip() and json.loads(line)["frames"] <= self.frames]
-                atomic_write_text(path, "".join(line + "\n" for line in kept))
+            if path.exists():  # a torn last line (a kill during the append) is dropped with a warning
+                kept = [row for row in read_jsonl(path) if isinstance(row, dict) and row.get("frames", 0) <= self.frames]
+                atomic_write_text(path, "".join(json.dumps(row) + "\n" for row in kept))
         if self.cfg.logger == "tensorboard":
             from torch.utils.tensorboard import SummaryWriter
             from torchrl.record.loggers import TensorboardLogger
@@ -601,6 +634,9 @@ class PolicyTrainer:
             self.logger.experiment.close()
         if self._failed and not (self.ckpt_dir / "last.pt").exists():
             self._remove_run_files()
+        self.lock.release()
+        if self._failed and self._created_run_dir and self.run_dir.is_dir() and not any(self.run_dir.iterdir()):
+            self.run_dir.rmdir()
 
     def _remove_run_files(self) -> None:
         """A fresh run that failed before its first checkpoint cannot be resumed: remove what it wrote
