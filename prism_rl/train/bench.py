@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from prism_rl.io import read_jsonl
 from prism_rl.models.height import VARIANTS as VARIANTS_ALL
 from prism_rl.train.config import COLLECTORS, compose_config
 from prism_rl.train.ppo import PolicyTrainer, train
@@ -64,7 +65,7 @@ def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
             cfg.total_frames = (args.warmup + args.updates) * cfg.ppo.frames_per_batch
             with tempfile.TemporaryDirectory() as run_dir:
                 train(cfg, run_dir)
-                rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+                rows = read_jsonl(Path(run_dir) / "metrics.jsonl")
             rows = rows[args.warmup:]
             row = {"policy": variant, "collector": collector, "workers": workers, "num_envs": cfg.ppo.num_envs,
                    "frames_per_update": cfg.ppo.frames_per_batch, "epochs": cfg.ppo.epochs,
@@ -135,8 +136,8 @@ def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
         with PolicyTrainer(cfg, run_dir) as trainer:
             trainer.train()
             final = final_evaluation(trainer, args.final_episodes)
-        rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
-        evals = [json.loads(line) for line in (run_dir / "eval.jsonl").read_text().splitlines()]
+        rows = read_jsonl(run_dir / "metrics.jsonl")
+        evals = read_jsonl(run_dir / "eval.jsonl")
         curves[variant] = ([r["frames"] for r in rows], [r.get("episode/success_rate", float("nan")) for r in rows],
                            [e["frames"] for e in evals], [e["success_rate"] for e in evals])
         results[variant] = {"frames": rows[-1]["frames"], "train_seconds": training_seconds(rows), "final_eval": final,

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from prism_rl.io import atomic_write_text
+from prism_rl.io import atomic_write_text, read_jsonl
 
 __all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "summarise", "main"]
 
@@ -142,7 +142,7 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     final = run_dir / "final_eval.json"
     if not metrics.is_file() or not final.is_file():
         return None
-    rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+    rows = read_jsonl(metrics)  # a torn last line (a run killed mid-append) is dropped with a warning
     ev = json.loads(final.read_text())
     if not rows or rows[-1]["frames"] < protocol.frames or ev["frames"] != rows[-1]["frames"]:
         return None
@@ -154,8 +154,7 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     out["curve"] = [[r["frames"], r["episode/success_rate"]] for r in rows if "episode/success_rate" in r]
     evals = run_dir / "eval.jsonl"
     if evals.is_file():
-        out["eval_curve"] = [[e["frames"], e["success_rate"]] for e in
-                             (json.loads(line) for line in evals.read_text().splitlines() if line.strip())]
+        out["eval_curve"] = [[e["frames"], e["success_rate"]] for e in read_jsonl(evals)]
     return out
 
 

@@ -177,3 +177,35 @@ def test_prism_train_resume_auto_of_a_run_without_checkpoint_passes_the_prefligh
         check_run_dir(tiny_config("height"), run_dir)
     with pytest.raises(FileNotFoundError, match="resume=true but there is no checkpoint"):
         check_run_dir(tiny_config("height", resume=True), run_dir)
+
+
+def test_a_torn_last_log_line_is_dropped_on_resume_with_a_warning(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    train(tiny_config("height", total_frames=128, eval={"every": 1}), run_dir, env_factory=fake_env_factory)
+    for name in ("metrics.jsonl", "eval.jsonl"):  # what a kill during the append leaves
+        with open(run_dir / name, "a") as f:
+            f.write('{"frames": 192, "updates": 3, "lo')
+    capsys.readouterr()
+    metrics = train(tiny_config("height", total_frames=192, eval={"every": 1}, resume=True), run_dir,
+                    env_factory=fake_env_factory)
+    assert metrics["frames"] == 192
+    err = capsys.readouterr().err
+    for name in ("metrics.jsonl", "eval.jsonl"):
+        assert f"warning: {run_dir / name}:3: dropped a torn last line" in err
+        rows = [json.loads(line) for line in (run_dir / name).read_text().splitlines()]
+        assert [r["frames"] for r in rows] == [64, 128, 192]
+
+
+def test_every_log_reader_drops_a_torn_last_line_and_refuses_a_bad_middle_one(tmp_path, capsys):
+    from prism_rl.io import read_jsonl
+    from prism_rl.train.bench import training_seconds
+
+    path = tmp_path / "metrics.jsonl"
+    path.write_text('{"frames": 64, "fps": 64.0}\n{"frames": 128, "fps": 64.0}\n{"frames": 1')
+    rows = read_jsonl(path)
+    assert [r["frames"] for r in rows] == [64, 128]
+    assert f"{path}:3: dropped a torn last line" in capsys.readouterr().err
+    assert training_seconds(rows) > 0
+    path.write_text('{"frames": 64}\n{"fra\n{"frames": 192}\n')
+    with pytest.raises(ValueError, match=f"{path}:2: not a JSON record"):
+        read_jsonl(path)
