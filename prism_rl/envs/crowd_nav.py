@@ -33,7 +33,9 @@ class CrowdNavEnv(EnvBase):
             draws fresh entropy.
         device: torch device of the output tensors (the simulator runs on the CPU).
         scenarios: optional list of :class:`~prism_rl.sim.Scenario` replayed exactly, cycled in order
-            over successive resets (env order within one reset call).
+            over successive resets (env order within one reset call); each is checked against this
+            env first (:meth:`~prism_rl.sim.Scenario.check`: counts within the slots, inside the
+            arena, clear of boxes), a problem naming ``scenarios[i].<field>``.
         **overrides: any :class:`~prism_rl.sim.SimConfig` field, e.g. ``lidar_rays=90``,
             ``action_space="continuous"``, ``robot_visible_fraction=0.2``.
 
@@ -74,9 +76,10 @@ class CrowdNavEnv(EnvBase):
             scenarios = list(scenarios)
             if not scenarios:
                 raise ValueError("scenarios must be None or a non-empty list of Scenario")
-            for s in scenarios:
+            for i, s in enumerate(scenarios):
                 if not isinstance(s, Scenario):
                     raise TypeError(f"scenarios must hold prism_rl.sim.Scenario objects, got {type(s).__name__}")
+                s.check(self.config, f"scenarios[{i}]")  # fits the env's slots and arena, clear of boxes
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.num_envs = int(num_envs)
         self.scenarios = scenarios

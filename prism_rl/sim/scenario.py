@@ -61,19 +61,28 @@ class Scenario:
     def __post_init__(self):
         self.robot_position = _vec(self.robot_position, (2,), "robot_position")
         self.robot_goal = _vec(self.robot_goal, (2,), "robot_goal")
-        self.robot_heading = float(self.robot_heading)
-        self.human_positions = np.asarray(self.human_positions, dtype=float).reshape(-1, 2)
+        self.robot_heading = _number(self.robot_heading, "robot_heading")
+        self.human_positions = _rows(self.human_positions, 2, "human_positions", "H")
         h = len(self.human_positions)
         self.human_goals = _vec(self.human_goals, (h, 2), "human_goals")
         self.human_stiffness = _vec(self.human_stiffness, (h,), "human_stiffness")
         if np.any((self.human_stiffness < 0) | (self.human_stiffness > 1)):
-            raise ValueError(f"human_stiffness must lie in [0, 1], got {self.human_stiffness}")
-        self.boxes = np.asarray(self.boxes, dtype=float).reshape(-1, 4)
+            raise ValueError(f"Scenario.human_stiffness must lie in [0, 1], got {self.human_stiffness.tolist()}")
+        self.boxes = _rows(self.boxes, 4, "boxes", "B")
         if np.any(self.boxes[:, 2:] <= 0):
-            raise ValueError("boxes: half_width and half_height must be > 0")
+            raise ValueError("Scenario.boxes: half_width and half_height (columns 2 and 3) must be > 0, got "
+                             f"{self.boxes[np.any(self.boxes[:, 2:] <= 0, axis=1)].tolist()}")
         if self.human_sees_robot is None:
             self.human_sees_robot = np.ones(h, dtype=bool)
-        self.human_sees_robot = np.asarray(self.human_sees_robot, dtype=bool).reshape(h)
+        sees = np.asarray(self.human_sees_robot)
+        if sees.shape != (h,):
+            raise ValueError(f"Scenario.human_sees_robot must have shape [{h}] (one flag per human), got "
+                             f"{list(sees.shape)}")
+        if sees.dtype != bool and not np.isin(sees, (0, 1)).all():
+            raise ValueError(f"Scenario.human_sees_robot must hold booleans (or 0 / 1), got {sees.tolist()}")
+        self.human_sees_robot = sees.astype(bool)
+        if isinstance(self.seed, bool) or not float(self.seed).is_integer() or not 0 <= int(self.seed) < 2**63:
+            raise ValueError(f"Scenario.seed={self.seed!r} must be an integer >= 0")
         self.seed = int(self.seed)
 
     @property
@@ -84,12 +93,93 @@ class Scenario:
     def num_boxes(self) -> int:
         return len(self.boxes)
 
+    def check(self, cfg: SimConfig, where: str = "Scenario") -> "Scenario":
+        """Refuse a scenario that ``cfg``'s env cannot play: more humans than ``max_humans`` or boxes
+        than ``num_boxes[1]`` (the env's slots), robot, goals or humans outside the arena, the robot or
+        a human overlapping a box, a box outside the arena. Returns ``self``.
+
+        Raises:
+            ValueError: ``<where>.<field>`` and what is wrong (the first problem).
+        """
+        half = cfg.arena_size / 2
+        eps = 1e-9
+        if self.num_humans > cfg.max_humans:
+            raise ValueError(f"{where}.human_positions: {self.num_humans} humans, but the env has "
+                             f"max_humans={cfg.max_humans} slots")
+        if self.num_boxes > cfg.max_boxes:
+            raise ValueError(f"{where}.boxes: {self.num_boxes} boxes, but the env holds at most "
+                             f"num_boxes[1]={cfg.max_boxes}")
+
+        def inside(points, margin, field, what):
+            points = np.asarray(points, dtype=float).reshape(-1, 2)
+            out = np.flatnonzero(np.any(np.abs(points) > half - margin + eps, axis=1))
+            if len(out):
+                index = "" if field.startswith("robot") else f"[{out[0]}]"
+                raise ValueError(f"{where}.{field}{index}={points[out[0]].tolist()} lies outside the arena ({what} "
+                                 f"must have |x|, |y| <= {half - margin:g} = arena_size / 2"
+                                 + (f" - {margin:g})" if margin else ")"))
+
+        inside(self.robot_position, cfg.robot_radius, "robot_position", "the robot's centre")
+        inside(self.robot_goal, 0.0, "robot_goal", "the goal")
+        inside(self.human_positions, cfg.human_radius, "human_positions", "a human's centre")
+        inside(self.human_goals, 0.0, "human_goals", "a goal")
+        if self.num_boxes:
+            extent = np.abs(self.boxes[:, :2]) + self.boxes[:, 2:]
+            out = np.flatnonzero(np.any(extent > half + eps, axis=1))
+            if len(out):
+                raise ValueError(f"{where}.boxes[{out[0]}]={self.boxes[out[0]].tolist()} reaches outside the arena "
+                                 f"(|cx| + half side must be <= arena_size / 2 = {half:g})")
+            if not clear_of_boxes(self.robot_position[None], self.boxes, cfg.robot_radius - eps)[0]:
+                raise ValueError(f"{where}.robot_position={self.robot_position.tolist()} overlaps a box (the robot "
+                                 f"needs robot_radius={cfg.robot_radius:g} m of clearance)")
+            if self.num_humans:
+                clear = clear_of_boxes(self.human_positions, self.boxes, cfg.human_radius - eps)
+                bad = np.flatnonzero(~clear)
+                if len(bad):
+                    raise ValueError(f"{where}.human_positions[{bad[0]}]={self.human_positions[bad[0]].tolist()} "
+                                     f"overlaps a box (a human needs human_radius={cfg.human_radius:g} m of clearance)")
+        return self
+
+
+def _number(x, name):
+    try:
+        value = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"Scenario.{name}={x!r} must be a finite number") from None
+    if isinstance(x, bool) or not np.isfinite(value):
+        raise ValueError(f"Scenario.{name}={x!r} must be a finite number")
+    return value
+
+
+def _array(x, name):
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"Scenario.{name} must hold numbers, got {x!r}") from None
+    return a
+
+
+def _finite(a, name):
+    if not np.isfinite(a).all():
+        raise ValueError(f"Scenario.{name} must be finite, got {a.tolist()}")
+    return a
+
 
 def _vec(x, shape, name):
-    a = np.asarray(x, dtype=float)
+    a = _array(x, name)
     if a.shape != shape:
         raise ValueError(f"Scenario.{name} must have shape {list(shape)}, got {list(a.shape)}")
-    return a
+    return _finite(a, name)
+
+
+def _rows(x, width, name, rows):
+    """``[N, width]`` (an empty sequence is ``[0, width]``), finite."""
+    a = _array(x, name)
+    if a.size == 0:
+        return np.zeros((0, width))
+    if a.ndim != 2 or a.shape[1] != width:
+        raise ValueError(f"Scenario.{name} must have shape [{rows}, {width}], got {list(a.shape)}")
+    return _finite(a, name)
 
 
 def wall_boxes(cfg: SimConfig) -> np.ndarray:

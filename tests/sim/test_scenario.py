@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from prism_rl.sim import SETTINGS, PlacementError, Scenario, make_config, sample_scenario
 from prism_rl.sim.geometry import box_gap, point_box_distance
@@ -69,3 +70,69 @@ def test_scenario_validates_shapes():
     with pytest.raises(ValueError, match="human_stiffness"):
         Scenario(robot_position=(0, 0), robot_heading=0.0, robot_goal=(1, 1), human_positions=[[1, 1]],
                  human_goals=[[1, 1]], human_stiffness=[1.5], boxes=np.zeros((0, 4)))
+
+
+def _fields(**over):
+    values = dict(robot_position=(0.0, 0.0), robot_heading=0.0, robot_goal=(3.0, 3.0),
+                  human_positions=[[2.0, -2.0]], human_goals=[[-2.0, 2.0]], human_stiffness=[0.5],
+                  boxes=[[-3.0, -3.0, 0.5, 0.5]])
+    values.update(over)
+    return values
+
+
+NAN, INF = float("nan"), float("inf")
+
+#: (field overrides, the message must contain): refused by ``Scenario(...)`` itself
+BAD_SCENARIOS = [
+    ({"robot_position": (NAN, 0.0)}, "Scenario.robot_position must be finite, got [nan, 0.0]"),
+    ({"robot_position": (INF, 0.0)}, "Scenario.robot_position must be finite"),
+    ({"robot_goal": (0.0, NAN)}, "Scenario.robot_goal must be finite"),
+    ({"robot_heading": NAN}, "Scenario.robot_heading=nan must be a finite number"),
+    ({"robot_heading": "north"}, "Scenario.robot_heading='north' must be a finite number"),
+    ({"human_stiffness": [NAN]}, "Scenario.human_stiffness must be finite"),
+    ({"human_goals": [[INF, 0.0]]}, "Scenario.human_goals must be finite"),
+    ({"human_positions": [2.0, -2.0, 1.0, 1.0]}, "Scenario.human_positions must have shape [H, 2], got [4]"),
+    ({"human_positions": [[2.0, -2.0, 1.0]]}, "Scenario.human_positions must have shape [H, 2], got [1, 3]"),
+    ({"boxes": [[0.0, 0.0, 1.0]]}, "Scenario.boxes must have shape [B, 4], got [1, 3]"),
+    ({"boxes": [[0.0, 0.0, -1.0, 1.0]]}, "Scenario.boxes: half_width and half_height (columns 2 and 3) must be > 0"),
+    ({"human_sees_robot": [True, False]}, "Scenario.human_sees_robot must have shape [1] (one flag per human)"),
+    ({"seed": -1}, "Scenario.seed=-1 must be an integer >= 0"),
+]
+
+
+@pytest.mark.parametrize("over, message", BAD_SCENARIOS, ids=[str(o) for o, _ in BAD_SCENARIOS])
+def test_scenario_refuses_bad_values_naming_the_field(over, message):
+    with pytest.raises(ValueError) as err:
+        Scenario(**_fields(**over))
+    assert message in str(err.value)
+
+
+#: (field overrides, the message must contain): refused by the env that would replay it
+UNPLAYABLE = [
+    ({"robot_position": (4.4, 0.0)}, "scenarios[1].robot_position=[4.4, 0.0] lies outside the arena (the robot's "
+                                     "centre must have |x|, |y| <= 4.32 = arena_size / 2 - 0.18)"),
+    ({"robot_goal": (0.0, -5.0)}, "scenarios[1].robot_goal=[0.0, -5.0] lies outside the arena"),
+    ({"human_positions": [[2.0, 9.0]]}, "scenarios[1].human_positions[0]=[2.0, 9.0] lies outside the arena"),
+    ({"human_goals": [[-20.0, 2.0]]}, "scenarios[1].human_goals[0]=[-20.0, 2.0] lies outside the arena"),
+    ({"human_positions": [[-3.0, -3.0]]}, "scenarios[1].human_positions[0]=[-3.0, -3.0] overlaps a box"),
+    ({"robot_position": (-3.2, -2.4)}, "scenarios[1].robot_position=[-3.2, -2.4] overlaps a box"),
+    ({"boxes": [[4.0, 0.0, 1.0, 1.0]]}, "scenarios[1].boxes[0]=[4.0, 0.0, 1.0, 1.0] reaches outside the arena"),
+    ({"human_positions": [[3.0, float(y)] for y in np.linspace(-3.5, 3.5, 15)], "human_goals": np.zeros((15, 2)),
+      "human_stiffness": np.full(15, 0.5)}, "scenarios[1].human_positions: 15 humans, but the env has max_humans=14"),
+    ({"boxes": [[-3.0, y, 0.2, 0.2] for y in np.linspace(-3.0, 3.0, 13)]},
+     "scenarios[1].boxes: 13 boxes, but the env holds at most num_boxes[1]=12"),
+]
+
+
+@pytest.mark.parametrize("over, message", UNPLAYABLE, ids=[str(o)[:60] for o, _ in UNPLAYABLE])
+def test_env_refuses_scenarios_it_cannot_play_before_any_step(over, message):
+    from prism_rl.envs import CrowdNavEnv
+
+    good, bad = Scenario(**_fields()), Scenario(**_fields(**over))
+    with pytest.raises(ValueError) as err:
+        CrowdNavEnv(num_envs=1, scenarios=[good, bad])
+    assert message in str(err.value)
+    env = CrowdNavEnv(num_envs=1, scenarios=[good])  # the valid one plays, with finite observations
+    td = env.reset()
+    assert torch.isfinite(td["observation", "robot"]).all()
+    env.close()
