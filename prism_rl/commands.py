@@ -10,9 +10,9 @@ import importlib.util
 
 __all__ = ["EXTRAS", "run"]
 
-#: top-level module -> the extra of pyproject.toml that installs it
+#: optional top-level module -> the extra a command asks for (``train`` holds ``sim``; ray: ``collector=ray``)
 EXTRAS = {
-    "pybullet": "sim", "pyrvo": "sim", "gymnasium": "sim",
+    "pybullet": "train", "pyrvo": "train", "gymnasium": "train",
     "hydra": "train", "omegaconf": "train", "tensorboard": "train", "tqdm": "train", "matplotlib": "train",
     "scipy": "train", "sklearn": "train",
     "ray": "distributed",

@@ -68,8 +68,9 @@ def test_configs_are_the_packaged_tree():
     config = _pyproject()["tool"]["setuptools"]
     assert config["package-dir"] == {"prism_rl.conf": "conf"}
     assert set(config["package-data"]["prism_rl.conf"]) == {"*.yaml", "**/*.yaml"}
-    # everything under conf/ is a YAML config (anything else would be left out of the wheel)
-    assert [p for p in (ROOT / "conf").rglob("*") if p.is_file() and p.suffix != ".yaml"] == []
+    # everything under conf/ is a YAML config (anything else would be left out of the wheel) or its __init__.py
+    files = [p for p in (ROOT / "conf").rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    assert [p for p in files if p.suffix != ".yaml"] == [ROOT / "conf" / "__init__.py"]
 
 
 def test_every_package_is_listed():

@@ -588,8 +588,9 @@ def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dic
         print(f"\n[quickstart] WIRING DEMO, {dc.policy_frames:,} PPO frames per policy, NOT A RESULT: every stage "
               f"ran from scratch (dataset {dc.dataset_samples:,} samples, encoder {dc.encoder_epochs} epochs, "
               f"{dc.eval_episodes} episodes in {', '.join(dc.eval_settings)}). Policies this short have not learned, so their table "
-              "is not printed as a comparison; the trained result is the shipped Table 2 above "
-              "(docs/results/ for 500 episodes per seed).", file=stream)
+              "is not printed as a comparison; the trained result is "
+              + ("the shipped Table 2 above (docs/results/ for 500 episodes per seed)." if shipped else
+                 "docs/results/ of the prism-rl repository (500 episodes per seed)."), file=stream)
     print(f"\n[quickstart] finished in {time.monotonic() - t0:.0f} s; files:", file=stream)
     where = {name: path for name, path in where.items() if path.exists()}
     for name, path in where.items():

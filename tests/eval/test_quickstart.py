@@ -80,6 +80,7 @@ def test_installed_without_checkpoints_says_where_to_get_them_and_runs_the_demo(
     assert "get docs/results/checkpoints/ from the prism-rl repository and pass shipped.checkpoints=<that folder>" in first
     assert first.endswith("; running the wiring demo")
     assert ran == [s.name for s in demo_stages(cfg)] and not (tmp_path / "qs" / "shipped").exists()
+    assert "the trained result is docs/results/ of the prism-rl repository" in stream.getvalue()
     with pytest.raises(ValueError, match=r"part 1 skipped: .*; demo\.enabled=false: nothing to run"):
         run_quickstart(load_config("smoke", ["out=qs", "demo.enabled=false"]), stream=io.StringIO())
 
