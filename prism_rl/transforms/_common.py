@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import weakref
 from collections.abc import Sequence
 
 import math
@@ -54,6 +56,17 @@ class StatefulTransform(Transform):
     envs take in the reset frame), and describe their inputs by role in ``_roles()``.
     ``_float_state`` names the float state buffer that decides the backend (:meth:`_kernels`); on
     the kernel path the kernels restart the reset envs themselves and ``_clear`` is not called.
+
+    Copies: ``clone()`` (what TorchRL calls when a transform is attached again, e.g. a sliced
+    ``Compose``) and ``copy.deepcopy`` give an independent transform with **its state copied**: it
+    continues from the same per-env history, and stepping it never changes the original (nor the
+    other way round). Neither copies the parent env: a clone has no parent, a deep copy has the
+    copy of the env when the env itself is being deep-copied, and none otherwise. Modules (the
+    frozen encoder of :class:`~prism_rl.transforms.StyleEncoder`) are shared by ``clone()`` and
+    copied by ``deepcopy``.
+
+    Attached to an env, the transform checks its keys against the env's specs
+    (``transform_observation_spec``): a ``reset_key`` must be one of the parent env's reset keys.
     """
 
     _state_names: tuple[str, ...] = ()
@@ -71,7 +84,51 @@ class StatefulTransform(Transform):
         self._batch_shape: torch.Size | None = None
         self._user_reset_key = unravel_key(reset_key) if reset_key is not None else None
 
+    # ------------------------------------------------------------------------ copies
+    def _drop_views(self) -> None:
+        for name in ("_np_ptrs", "_np_state", "_num_rows"):
+            self.__dict__.pop(name, None)
+
+    def clone(self):
+        """An independent copy without parent (state copied, see the class docstring)."""
+        new = super().clone()
+        for name in self._state_names:
+            value = new._buffers.get(name)
+            if value is not None:
+                new._buffers[name] = value.clone()
+        new._drop_views()
+        return new
+
+    def __deepcopy__(self, memo):
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        state = {k: v for k, v in self.__dict__.items() if k not in ("_np_ptrs", "_np_state", "_num_rows")}
+        container = state.pop("_container", None)
+        container = container() if isinstance(container, weakref.ref) else container
+        state.pop("_parent", None)
+        new.__dict__.update(copy.deepcopy(state, memo))
+        # the parent env is not copied: the env's copy when it is the one being deep-copied, else none
+        copied = memo.get(id(container)) if container is not None else None
+        new.__dict__["_container"] = weakref.ref(copied) if copied is not None else None
+        new.__dict__["_parent"] = None
+        return new
+
     # ----------------------------------------------------------------- roles, keys, checks
+    def _check_reset_key(self) -> None:
+        """A ``reset_key`` given by the user must be one of the parent env's reset keys (otherwise no
+        partial reset would find it, and every reset would clear every env)."""
+        if self._user_reset_key is None:
+            return
+        parent = self.parent
+        if parent is None:
+            return
+        allowed = [unravel_key(k) for k in parent.reset_keys]
+        if self._user_reset_key not in allowed:
+            raise ValueError(
+                f"{type(self).__name__}: reset_key={format_key(self._user_reset_key)} is not a reset key of "
+                f"the env (its reset keys: {', '.join(map(format_key, allowed)) or 'none'}); pass one of "
+                "them, or reset_key=None to read them all")
+
     def _roles(self) -> dict[str, NestedKey]:
         """``{constructor argument name: key}`` of every input (for error messages)."""
         raise NotImplementedError

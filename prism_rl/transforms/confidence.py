@@ -185,6 +185,7 @@ class StyleConfidence(StatefulTransform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__
+        self._check_reset_key()
         z_spec = self._observation_leaf(observation_spec, "z_raw_key")
         fresh_spec = self._observation_leaf(observation_spec, "fresh_key")
         if len(z_spec.shape) < 2:

@@ -442,6 +442,7 @@ class TrajectoryHistory(StatefulTransform):
     # ------------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__
+        self._check_reset_key()
         pos_spec = self._observation_leaf(observation_spec, "position_key")
         shape = pos_spec.shape
         if len(shape) < 2 or shape[-1] != 2:
@@ -463,7 +464,19 @@ class TrajectoryHistory(StatefulTransform):
                     f"{'[*, A, 2]' if role == 'velocity_key' else '[*, A]'}), got {list(got)}"
                 )
         if self.heading_key is not None:
-            self._observation_leaf(observation_spec, "heading_key")
+            heading_spec = self._observation_leaf(observation_spec, "heading_key")
+            batch = tuple(agents[:-1])
+            features = tuple(heading_spec.shape[len(batch):])
+            if self.heading_index is not None:
+                width = features[-1] if features else 0
+                if not -width <= self.heading_index < width:
+                    raise ValueError(
+                        f"{owner}: heading_index={self.heading_index} out of range for "
+                        f"heading_key={format_key(self.heading_key)} of shape {list(heading_spec.shape)} in the "
+                        f"observation spec (allowed: {-width} to {width - 1})" if width else
+                        f"{owner}: heading_index={self.heading_index} given but heading_key="
+                        f"{format_key(self.heading_key)} has no feature dimension (shape "
+                        f"{list(heading_spec.shape)}); drop heading_index")
         observation_spec[self.history_key] = Unbounded(
             shape=agents + (self.T, 4), dtype=pos_spec.dtype, device=pos_spec.device
         )

@@ -324,6 +324,7 @@ class StyleEncoder(StatefulTransform):
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         owner = type(self).__name__
+        self._check_reset_key()
         history_spec = self._observation_leaf(observation_spec, "history_key")
         mask_spec = self._observation_leaf(observation_spec, "mask_key")
         shape = history_spec.shape
