@@ -15,7 +15,8 @@ from pathlib import Path
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__", "config_dir", "checkout_root", "register_resolvers", "regime_tag", "env_tag", "CONF_DIR"]
+# (CONF_DIR, read lazily, is left out: a star import must not need omegaconf)
+__all__ = ["__version__", "config_dir", "checkout_root", "register_resolvers", "regime_tag", "env_tag"]
 
 
 def checkout_root() -> Path | None:
