@@ -30,6 +30,9 @@ class DiskWriteError(OSError):
     """A write refused by the machine (disk full, quota, file-size limit): the message names the file
     and says that its previous version is kept."""
 
+    def __str__(self) -> str:
+        return str(self.strerror)
+
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (parent folders are created)."""

@@ -11,7 +11,10 @@ in two steps:
    the job's overrides in a sweep) and the process exits with status 2. Nothing is written.
 2. **the job**, inside Hydra: ``validate`` runs again (cheap), then ``task``. When either raises
    while the job directory holds nothing but what Hydra itself put there, those files are removed,
-   then the job directory, then the parent folders that did not exist before the pre-flight.
+   then the job directory, then the parent folders that did not exist before the pre-flight. What
+   the machine cannot do (no CUDA: :class:`~prism_rl.validation.MachineError`; a full disk or a
+   file-size limit: :class:`~prism_rl.io.DiskWriteError`) is checked there, on the machine that
+   runs the job, and reported as one line ``<command>: error: ...`` with exit status 1.
 
 Commands that only print (``--help``, ``--cfg``, ``--info``, shell completion), a changed config
 path (``-cp``, ``-cd``) and other sweepers than Hydra's basic one skip the pre-flight; the job's own
@@ -132,7 +135,7 @@ def preflight(prog: str, config_name: str, validate: Callable[[dict, Path | None
                 _EXISTING_ANCESTOR[str(job_dir.absolute())] = str(_nearest_existing(job_dir))
             try:
                 validate(values, job_dir)
-            except (ValueError, TypeError, FileNotFoundError, FileExistsError) as err:
+            except _refusals() as err:
                 where = f" (job {' '.join(job)})" if args.multirun and job else ""
                 _refuse(prog, f"{err}{where}")
     except Exception as err:  # Hydra's own composition errors: reported before it writes a sweep dir
@@ -142,6 +145,26 @@ def preflight(prog: str, config_name: str, validate: Callable[[dict, Path | None
         if isinstance(err, (HydraException, OmegaConfBaseException)):
             _refuse(prog, str(err))
         raise
+
+
+def _refusals() -> tuple[type[BaseException], ...]:
+    """What the pre-flight reports as ``<command>: error:`` (exit 2): bad values, missing or existing
+    files, directories in use, and files that do not load (checkpoints: ``CheckpointError``)."""
+    kinds: list[type[BaseException]] = [ValueError, TypeError, FileNotFoundError, FileExistsError]
+    checkpoint = sys.modules.get("prism_rl.train.checkpoint")  # loaded whenever one was raised
+    if checkpoint is not None:
+        kinds.append(checkpoint.CheckpointError)
+    return tuple(kinds)
+
+
+def _job_errors() -> tuple[type[BaseException], ...]:
+    """What a job reports as one line ``<command>: error:`` (exit 1) instead of a traceback: the
+    machine cannot run it (:class:`~prism_rl.validation.MachineError`), or the disk refuses a write
+    (:class:`~prism_rl.io.DiskWriteError`: full, quota, file-size limit)."""
+    from prism_rl.io import DiskWriteError
+    from prism_rl.validation import MachineError
+
+    return (MachineError, DiskWriteError)
 
 
 def check_config_dir(path: str | os.PathLike, config_name: str) -> Path:
@@ -263,6 +286,10 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
         try:
             cfg = validate(OmegaConf.to_container(dcfg, resolve=True), job_dir)
             return task(cfg, job_dir)
+        except _job_errors() as err:
+            remove_hydra_files(job_dir, f"{hc.job.name}.log")
+            print(f"{prog}: error: {err}", file=sys.stderr)
+            raise SystemExit(1) from None
         except BaseException:
             remove_hydra_files(job_dir, f"{hc.job.name}.log")
             raise

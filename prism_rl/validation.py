@@ -50,6 +50,7 @@ from typing import Any
 
 __all__ = [
     "ConfigError",
+    "MachineError",
     "UnknownFieldError",
     "Checker",
     "check_name",
@@ -365,3 +366,24 @@ def check_name(value: Any) -> str | None:
     if value in (".", "..") or _BAD_NAME.search(value):
         return "must be a plain name (no '/', '\\', and not '.' or '..')"
     return None
+
+
+class MachineError(RuntimeError):
+    """The machine that runs a job cannot run it (no CUDA for ``device=cuda``, ...): checked in the
+    job, on that machine, and reported as one line ``<command>: error: ...`` (exit 1)."""
+
+
+def check_device(device: str, field: str = "device") -> None:
+    """Raise :class:`MachineError` when ``device`` names CUDA and this machine has none (or not that index)."""
+    import torch
+
+    device = str(device)
+    if not device.startswith("cuda"):
+        return
+    if not torch.cuda.is_available():
+        raise MachineError(f"{field}={device!r} but this machine has no CUDA device (torch.cuda.is_available() is "
+                           f"False); run it where CUDA is available, or pass {field}=cpu")
+    index = int(device.split(":")[1]) if ":" in device else 0
+    if index >= torch.cuda.device_count():
+        raise MachineError(f"{field}={device!r} but this machine has {torch.cuda.device_count()} CUDA device(s) "
+                           f"(indices 0 to {torch.cuda.device_count() - 1})")

@@ -154,20 +154,32 @@ def test_prism_eval_refuses_before_writing(overrides, message, tmp_path, capsys)
 
 
 @pytest.mark.parametrize("multirun", [False, True])
-def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path, capsys):
-    """A corrupt checkpoint passes the pre-flight (the file exists) and fails in the job, after Hydra
-    made the job directory: what Hydra wrote is removed again, with the folders it created."""
+def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path, capsys, monkeypatch):
+    """A job that fails after Hydra made the job directory (here: the machine cannot run it): what
+    Hydra wrote is removed again, with the folders it created, and the error is one line, exit 1."""
+    import torch
+
+    from prism_rl.eval.cli import eval_main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    argv = [*(["-m"] if multirun else []), "variant=goal", "device=cuda", "episodes=2", f"outputs={tmp_path / 'out'}"]
+    with pytest.raises(SystemExit) as exit_info:
+        eval_main(argv)
+    assert exit_info.value.code == 1
+    assert sorted(tmp_path.rglob("*")) == []
+    err = capsys.readouterr().err
+    assert "prism-eval: error: device='cuda' but this machine has no CUDA device" in err
+    assert "Traceback" not in err
+
+
+def test_a_corrupt_checkpoint_is_refused_in_the_preflight(tmp_path, capsys):
     from prism_rl.eval.cli import eval_main
 
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    argv = [*(["-m"] if multirun else []), "variant=height", f"checkpoint={bad}", "episodes=2",
-            f"outputs={tmp_path / 'out'}"]
-    with pytest.raises(SystemExit) as exit_info:
-        eval_main(argv)
-    assert exit_info.value.code == 1
-    assert sorted(tmp_path.rglob("*")) == [bad]
-    assert "refusing to load" in capsys.readouterr().err
+    err = _refused(eval_main, ["variant=height", f"checkpoint={bad}", "episodes=2", f"outputs={tmp_path / 'out'}"],
+                   tmp_path, capsys)
+    assert f"prism-eval: error: refusing to load {bad}: not a plain-tensor checkpoint" in err
 
 
 #: ``prism-train`` overrides refused before Hydra writes anything

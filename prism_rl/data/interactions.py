@@ -57,6 +57,7 @@ __all__ = [
     "FORMAT_VERSION",
     "DatasetError",
     "check_dataset",
+    "verify_dataset",
     "SPLITS",
     "BehaviourConfig",
     "InteractionDataConfig",
@@ -615,6 +616,31 @@ def check_dataset(path: str | Path, expected: InteractionDataConfig | None = Non
                 f"dataset {path} was generated with a different config ({detail}); rebuild it with "
                 "data.overwrite=true or point data.path elsewhere"
             )
+    return meta
+
+
+def verify_dataset(path: str | Path, expected: InteractionDataConfig | None = None, splits=SPLITS) -> dict[str, Any]:
+    """:func:`check_dataset`, then every split read through its memory map (nothing copied into
+    memory) and checked against its content checksum in ``meta.json``. What a command runs before
+    any work on a dataset it will read; returns the metadata.
+
+    Raises:
+        FileNotFoundError: no dataset at ``path``.
+        DatasetError: see :func:`check_dataset`; a split that is missing or cannot be read, or does
+            not match its checksum (modified or corrupted files).
+    """
+    path = Path(path)
+    meta = check_dataset(path, expected)
+    for name in splits:
+        try:
+            actual = content_sha256(TensorDict.load_memmap(path / name).to_dict())
+        except Exception as err:
+            raise DatasetError(f"dataset {path}: split {name!r} cannot be read ({type(err).__name__}: {err}); "
+                               "rebuild it with data.overwrite=true") from None
+        stored = (meta.get("splits") or {}).get(name, {}).get("sha256")
+        if stored is not None and stored != actual:
+            raise DatasetError(f"dataset {path}: split {name!r} does not match its content checksum in meta.json "
+                               "(modified or corrupted files); rebuild it with data.overwrite=true")
     return meta
 
 

@@ -18,13 +18,16 @@ __all__ = ["CONF_DIR", "eval_main"]
 
 
 def _validate_eval(values: dict, job_dir: Path | None):
-    """The whole ``prism-eval`` config, and the job directory it would write (never another job's)."""
+    """The whole ``prism-eval`` config, the job directory it would write (never another job's, never
+    one in use) and the checkpoint it reads (:func:`~prism_rl.eval.evaluate.check_checkpoint`: it
+    loads, it holds the policy ``variant`` and ``seed`` name, its encoder matches)."""
     from prism_rl.eval.config import EvaluateConfig
-    from prism_rl.eval.evaluate import check_job_dir
+    from prism_rl.eval.evaluate import check_checkpoint, check_job_dir
 
     cfg = EvaluateConfig.from_dict(values)
     if job_dir is not None:
         check_job_dir(cfg, job_dir)
+    check_checkpoint(cfg)
     return cfg
 
 

@@ -30,7 +30,7 @@ from prism_rl.eval.policies import PolicyBundle, load_checkpoint_policy, merge_e
 from prism_rl.io import file_sha256
 from prism_rl.runlock import RunLock, check_unlocked
 
-__all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir"]
+__all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir", "check_checkpoint"]
 
 #: the files of a job (replaced together)
 JOB_FILES = ("records.csv", "summary.json", "tb", "videos")
@@ -98,6 +98,18 @@ def _clear_job_files(out_dir: Path) -> None:
             path.unlink()
 
 
+def check_checkpoint(cfg: EvaluateConfig) -> None:
+    """What :func:`build_bundle` checks of a checkpoint, on the CPU, before any work: the file loads
+    (:class:`~prism_rl.train.checkpoint.CheckpointError` otherwise), holds a ``cfg.variant`` policy
+    trained with ``cfg.seed``, fits the evaluation env, and (``prism``) its encoder matches. Nothing
+    for reference policies. Whether ``cfg.device`` exists is the job's check (on its machine)."""
+    import dataclasses
+
+    if cfg.variant in CHECKPOINT_VARIANTS and cfg.checkpoint:
+        bundle = build_bundle(dataclasses.replace(cfg, device="cpu"))
+        del bundle
+
+
 def build_bundle(cfg: EvaluateConfig) -> PolicyBundle:
     """The policy of ``cfg`` (checkpoint or reference) with its env factory."""
     if cfg.variant in CHECKPOINT_VARIANTS:
@@ -129,8 +141,6 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
     Returns:
         the summary dict (also in ``summary.json``).
     """
-    from prism_rl.sim import make_config
-
     cfg = cfg if isinstance(cfg, EvaluateConfig) else EvaluateConfig.from_dict(cfg)
     out_dir = Path(out_dir)
     created = not out_dir.exists()
@@ -144,6 +154,10 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
 
 
 def _evaluate(cfg: EvaluateConfig, out_dir: Path, bundle: PolicyBundle | None, progress: bool) -> dict[str, Any]:
+    from prism_rl.sim import make_config
+    from prism_rl.validation import check_device
+
+    check_device(cfg.device)  # this machine's check (MachineError: one line, no traceback)
     identity = check_job_dir(cfg, out_dir)
     t0 = time.perf_counter()
     if cfg.num_threads is not None:

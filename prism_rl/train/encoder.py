@@ -38,7 +38,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict
 
-from prism_rl.data.interactions import InteractionFrames, check_dataset, regime_argv
+from prism_rl.data.interactions import InteractionFrames, regime_argv, verify_dataset
 from prism_rl.metrics import (
     evaluation_subset,
     linear_probe_mae,
@@ -303,12 +303,13 @@ def retest(cfg: EncoderTrainConfig, data: dict[str, InteractionFrames] | None = 
 
 # ----------------------------------------------------------------------------- entry point
 def _validate(values: dict[str, Any], run_dir: Path | None) -> EncoderTrainConfig:
-    """The whole ``prism-train-encoder`` config, and the dataset it reads (unless it builds one)."""
+    """The whole ``prism-train-encoder`` config, and the dataset it reads (unless it builds one):
+    its metadata, config and every split's content checksum (:func:`verify_dataset`)."""
     values = {**values, "out_dir": str(run_dir) if run_dir is not None else values.get("out_dir", "")}
     cfg = config_from_dict(values)
     path = Path(cfg.data.path)
     if not cfg.overwrite_data and not (cfg.build_if_missing and not (path / "meta.json").exists()):
-        check_dataset(path, expected=cfg.data)
+        verify_dataset(path, expected=cfg.data)
     if cfg.retest_checkpoint is not None:
         retest_source(cfg)
     return cfg

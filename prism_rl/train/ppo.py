@@ -436,8 +436,20 @@ class PolicyTrainer:
                     self.logger.log_scalar(f"{prefix}{name}", float(value), step=self.frames)
 
     def _append(self, name: str, record: Mapping[str, Any]) -> None:
-        with open(self.run_dir / name, "a") as f:
-            f.write(json.dumps(record) + "\n")
+        import errno
+
+        from prism_rl.io import DiskWriteError
+
+        path = self.run_dir / name
+        try:
+            with open(path, "a") as f:
+                f.write(json.dumps(record) + "\n")
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+                raise DiskWriteError(err.errno, f"cannot append to {path}: {os.strerror(err.errno)} (the last "
+                                     f"checkpoint, {self.ckpt_dir / 'last.pt'}, is kept; a torn last line is dropped "
+                                     "on resume); free some space or raise the limit, then resume=true") from err
+            raise
 
     # ---------------------------------------------------------------- optimise
     @torch.no_grad()
@@ -671,12 +683,17 @@ def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
 
 # ======================================================================================= Hydra
 def _validate(values: Mapping[str, Any], run_dir: Path | None) -> TrainConfig:
-    """The whole ``prism-train`` config, whether this machine can run its collector, and what
-    ``resume`` finds in the run directory."""
+    """The whole ``prism-train`` config, whether this machine can run its collector, what ``resume``
+    finds in the run directory (the checkpoint loads and fits), and the encoder ``policy=prism`` reads
+    (it loads into a frozen encoder): every file the run reads is checked before any work."""
     cfg = TrainConfig.from_dict(values)
     check_collector(cfg)
     if run_dir is not None:
         check_run_dir(cfg, run_dir)
+    if cfg.policy.variant == "prism" and cfg.encoder.checkpoint:
+        from prism_rl.train.checkpoint import load_encoder
+
+        load_encoder(cfg.encoder.checkpoint)  # CheckpointError: a refusal of the pre-flight
     return cfg
 
 
