@@ -40,7 +40,8 @@ from prism_rl.eval.episodes import TABLE2_METRICS, metric_terms, read_records_cs
 from prism_rl.io import atomic_write_bytes, atomic_write_text
 from prism_rl.eval.stats import Interval, interval
 
-__all__ = ["METHOD_LABELS", "METRIC_LABELS", "EmptyJobWarning", "load_sweep", "table2_rows", "write_report",
+__all__ = ["METHOD_LABELS", "METRIC_LABELS", "EmptyJobWarning", "load_sweep", "check_record_rows", "table2_rows",
+           "write_report",
            "learning_curves", "find_training_runs", "main"]
 
 
@@ -93,13 +94,15 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
     """Records grouped by ``(setting, policy, seed)`` and the jobs' ``summary.json`` contents.
 
     A ``records.csv`` with a header and no rows (a job that recorded nothing) is left out with an
-    :class:`EmptyJobWarning`.
+    :class:`EmptyJobWarning`. Every record is checked (:func:`check_record_rows`) before anything
+    is computed or written.
 
     Raises:
-        FileNotFoundError: no ``records.csv`` under ``sweep_dir``.
+        FileNotFoundError: no ``records.csv`` under ``sweep_dir``; a job without its ``summary.json``
+            (written last by ``prism-eval``: an interrupted or partly copied job).
         ValueError: a malformed ``records.csv`` (the file, line and cell: see
-            :func:`~prism_rl.eval.episodes.read_records_csv`) or ``summary.json``, two jobs holding
-            the same ``(setting, policy, seed)``, or a file mixing groups.
+            :func:`~prism_rl.eval.episodes.read_records_csv` and :func:`check_record_rows`) or
+            ``summary.json``, two jobs holding the same ``(setting, policy, seed)``, or a file mixing groups.
     """
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
@@ -112,6 +115,7 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
     summaries = []
     for path in files:
         records = read_records_csv(path)
+        check_record_rows(path, records)
         if not records:
             warnings.warn(f"{path}: no episode records (header only); this job is left out of the report",
                           EmptyJobWarning, stacklevel=2)
@@ -123,6 +127,9 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
         groups[key] = sorted(records, key=lambda r: r["episode"])
         where[key] = path
         summary_path = path.with_name("summary.json")
+        if not summary_path.is_file():
+            raise FileNotFoundError(f"{path.parent}: records.csv without summary.json (prism-eval writes it last: the "
+                                    "job was interrupted or partly copied); re-run that job, or move it out of the sweep")
         if summary_path.is_file():
             try:
                 summary = json.loads(summary_path.read_text())
@@ -133,6 +140,42 @@ def load_sweep(sweep_dir: str | Path) -> tuple[dict[tuple[str, str, int], list[d
             summaries.append(summary)
     check(bool(groups), f"{sweep_dir}: every records.csv under it is empty (header only): nothing to report")
     return groups, summaries
+
+
+#: record cells that are durations or lengths (>= 0; ``min_human_distance`` is a gap between surfaces,
+#: negative in a collision), and fractions (in [0, 1])
+_NONNEGATIVE = ("nav_time", "path_length")
+_FRACTIONS = ("intrusion_ratio",)
+
+
+def check_record_rows(path: Path, records: Sequence[Mapping[str, Any]]) -> None:
+    """Refuse what :func:`~prism_rl.eval.episodes.read_records_csv` reads but Table 2 cannot use,
+    naming ``path``, the line and the cell: not exactly one outcome flag, a negative time or path
+    length, a fraction outside [0, 1], an episode number twice.
+
+    Raises:
+        ValueError: ``<path>, line <n>: <cell>=<value> ...`` for the first bad record.
+    """
+    outcomes = ("success", "collision_human", "collision_obstacle", "timeout")
+    seen: dict[int, int] = {}
+    for k, rec in enumerate(records):
+        where = f"{path}, line {k + 2}"  # line 1 is the header; the writer never breaks a cell across lines
+        flags = {name: rec.get(name) for name in outcomes}
+        if sum(int(v or 0) for v in flags.values()) != 1:
+            shown = ", ".join(f"{n}={v}" for n, v in flags.items())
+            raise ValueError(f"{where}: {shown}: exactly one of {', '.join(outcomes)} must be 1")
+        for name in _NONNEGATIVE:
+            value = rec.get(name)
+            if isinstance(value, float) and value < 0:
+                raise ValueError(f"{where}: {name}={value!r} must be >= 0")
+        for name in _FRACTIONS:
+            value = rec.get(name)
+            if isinstance(value, float) and not (0.0 <= value <= 1.0) and value == value:
+                raise ValueError(f"{where}: {name}={value!r} must be in [0, 1]")
+        episode = rec.get("episode")
+        if episode in seen:
+            raise ValueError(f"{where}: episode={episode} is also at line {seen[episode]} (a duplicated episode)")
+        seen[episode] = k + 2
 
 
 # ================================================================================ table
@@ -458,16 +501,21 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
     cfg = config or ReportConfig()
     sweep_dir = Path(sweep_dir)
     out = Path(out_dir) if out_dir is not None else sweep_dir / "report"
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out}: a file, not a folder (the report writes table2.md, table2.csv, "
+                              "table2.tex, per_seed.csv and learning_curves.png into it); pass a folder")
     groups, summaries = load_sweep(sweep_dir)
     found = sweep_regime(summaries, regime)
     rows = table2_rows(groups, cfg)
     caption = _caption(rows, summaries, cfg, found)
-    written = {
-        "markdown": atomic_write_text(out / "table2.md", _markdown(rows, caption, cfg)),
-        "csv": atomic_write_text(out / "table2.csv", _csv(rows)),
-        "latex": atomic_write_text(out / "table2.tex", _latex(rows, caption, cfg)),
-        "per_seed": atomic_write_text(out / "per_seed.csv", _per_seed_csv(groups)),
+    # every file's content first (each step may refuse the records), then the writes
+    contents = {
+        "markdown": ("table2.md", _markdown(rows, caption, cfg)),
+        "csv": ("table2.csv", _csv(rows)),
+        "latex": ("table2.tex", _latex(rows, caption, cfg)),
+        "per_seed": ("per_seed.csv", _per_seed_csv(groups)),
     }
+    written = {name: atomic_write_text(out / file, text) for name, (file, text) in contents.items()}
     if curves:
         runs = find_training_runs(summaries, run_dirs)
         if not runs:
@@ -511,7 +559,7 @@ def main(argv: list[str] | None = None) -> None:
                 raise ValueError(f"--regime {args.regime!r} is unknown; allowed: {', '.join(REGIMES)}")
         out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves,
                            regime=args.regime)
-    except (ValueError, FileNotFoundError) as err:  # bad option, malformed records: no traceback, nothing written
+    except (ValueError, FileNotFoundError, FileExistsError) as err:  # bad option, malformed records: nothing written
         parser.exit(2, f"prism-report: error: {err}\n")
     for name, path in out.items():
         print(f"{name}: {path}")

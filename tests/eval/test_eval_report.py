@@ -171,3 +171,41 @@ def test_malformed_summary_is_refused(sweep):
     path.write_text('{"policy": "prism", ')
     with pytest.raises(ValueError, match=re.escape(f"{path}: not valid JSON")):
         load_sweep(sweep)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda lines: "".join(lines[:2] + [lines[2].replace(",1,0,0,0,", ",1,1,0,0,")] + lines[3:]),
+     r"line 3: success=1, collision_human=1, collision_obstacle=0, timeout=0: exactly one of"),
+    (lambda lines: "".join(lines[:2] + [lines[2].replace(",11.0,", ",-11.0,", 1)] + lines[3:]),
+     r"line 3: nav_time=-11.0 must be >= 0"),
+    (lambda lines: "".join(lines + [lines[5]]), r"line 12: episode=4 is also at line 6 \(a duplicated episode\)"),
+], ids=["success and collision", "negative nav_time", "duplicate episode"])
+def test_bad_records_are_refused_before_any_report_file(sweep, edit, message, capsys):
+    from prism_rl.eval.report import main as report_main
+
+    path = _corrupt(sweep, edit)
+    with pytest.raises(SystemExit) as exit_info:
+        report_main([str(sweep), "--no-curves"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert re.search(re.escape(f"prism-report: error: {path}, ") + message, err), err
+    assert not (sweep / "report").exists()
+
+
+def test_a_job_without_summary_and_an_out_file_are_refused(sweep, tmp_path, capsys):
+    from prism_rl.eval.report import main as report_main
+
+    target = tmp_path / "table.md"
+    target.write_text("mine\n")
+    with pytest.raises(SystemExit) as exit_info:
+        report_main([str(sweep), "--no-curves", "--out", str(target)])
+    assert exit_info.value.code == 2
+    assert f"prism-report: error: --out {target}: a file, not a folder" in capsys.readouterr().err
+    assert target.read_text() == "mine\n"
+    (sweep / "prism_train_seed1" / "summary.json").unlink()
+    with pytest.raises(SystemExit) as exit_info:
+        report_main([str(sweep), "--no-curves"])
+    assert exit_info.value.code == 2
+    assert (f"prism-report: error: {sweep / 'prism_train_seed1'}: records.csv without summary.json"
+            in capsys.readouterr().err)
+    assert not (sweep / "report").exists()
