@@ -16,6 +16,8 @@ writes to ``--out``:
   (what evaluation needs, a third of the size; :func:`prism_rl.train.checkpoint.load_policy_checkpoint` reads
   it) and ``checkpoints/encoder.pt``, the frozen phase-1 encoder of the ``prism`` runs
   (``prism-eval ... checkpoint=<out>/checkpoints/prism_seed0.pt encoder_checkpoint=<out>/checkpoints/encoder.pt``).
+- ``checkpoints/SHA256SUMS``: the sha256 of each file there (``sha256sum -c`` format); every loader
+  checks a listed file against it (:func:`prism_rl.train.checkpoint.check_manifest`).
 """
 
 from __future__ import annotations
@@ -40,7 +42,13 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
     written paths by name.
     """
     from prism_rl.eval.report import record_files, write_report
-    from prism_rl.train.checkpoint import load_encoder_checkpoint, load_policy_checkpoint, save_checkpoint, slim_payload
+    from prism_rl.train.checkpoint import (
+        load_encoder_checkpoint,
+        load_policy_checkpoint,
+        save_checkpoint,
+        slim_payload,
+        write_manifest,
+    )
 
     sweep_dir, out = Path(sweep_dir), Path(out_dir)
     if not sweep_dir.is_dir():
@@ -74,6 +82,8 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
         (out / "checkpoints").mkdir(parents=True, exist_ok=True)
         shutil.copy2(encoder, out / "checkpoints" / "encoder.pt")
         written["encoder"] = out / "checkpoints" / "encoder.pt"
+    if (out / "checkpoints").is_dir():  # the sha256 of each published file, checked by every loader
+        written["manifest"] = write_manifest(out / "checkpoints")
     written.update(write_report(out / "eval", out, run_dirs=run_dirs, curves=bool(run_dirs)))
     return written
 

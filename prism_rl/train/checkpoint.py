@@ -3,8 +3,10 @@
 Written atomically (:func:`prism_rl.io.atomic_torch_save`: a reader never sees a torn file) with a
 content checksum (``content_sha256``: :func:`prism_rl.io.content_sha256` of everything else in the
 file), read with ``torch.load(..., weights_only=True)`` (plain tensors and builtins only, never pickled
-code) and the checksum verified when the file has one (files written before it existed load without);
-policy and encoder weights must be finite. Every failure to load is a :class:`CheckpointError` naming
+code) and the checksum verified when the file has one; a file without one (written before it
+existed: the published ``docs/results*/checkpoints/``) is checked against the sha256 of its bytes in
+the folder's :data:`MANIFEST_NAME` (``sha256sum`` format, :func:`write_manifest`) when it is listed
+there; policy and encoder weights must be finite. Every failure to load is a :class:`CheckpointError` naming
 the file and the cause:
 
 - policy checkpoints (``prism-train``: ``<run>/checkpoints/last.pt`` and ``final.pt``): format and
@@ -30,13 +32,16 @@ from typing import Any
 
 import torch
 
-from prism_rl.io import atomic_torch_save, content_sha256
+from prism_rl.io import atomic_torch_save, atomic_write_text, content_sha256, file_sha256
 from prism_rl.models.height import HeightActorCritic, HeightConfig
 from prism_rl.models.t4p import T4PConfig, T4PEncoder
 
 __all__ = [
     "CheckpointError",
     "CHECKSUM_KEY",
+    "MANIFEST_NAME",
+    "check_manifest",
+    "write_manifest",
     "POLICY_FORMAT",
     "POLICY_VERSION",
     "POLICY_ENTRIES",
@@ -64,8 +69,55 @@ ENCODER_FORMAT = 1
 CHECKSUM_KEY = "content_sha256"
 
 
+#: the file beside published checkpoints holding the sha256 of each (``sha256sum -c SHA256SUMS`` checks it too)
+MANIFEST_NAME = "SHA256SUMS"
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be read safely or does not fit this run (the message names the file)."""
+
+
+def _read_manifest(manifest: Path) -> dict[str, str]:
+    entries = {}
+    for number, line in enumerate(manifest.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        digest, _, name = line.partition("  ")
+        if len(digest) != 64 or not name or any(c not in "0123456789abcdef" for c in digest):
+            raise CheckpointError(f"refusing to trust {manifest}: line {number} is not '<sha256>  <file name>' "
+                                  f"({line[:80]!r})")
+        entries[name.lstrip("*")] = digest
+    return entries
+
+
+def check_manifest(path: str | os.PathLike) -> bool:
+    """Check ``path``'s bytes against its entry in the :data:`MANIFEST_NAME` of its folder; returns
+    whether there was one (no manifest, or a file it does not list: nothing to check).
+
+    Raises:
+        CheckpointError: the sha256 differs (the file was modified or corrupted after it was
+            published), or the manifest is malformed.
+    """
+    path = Path(path)
+    manifest = path.parent / MANIFEST_NAME
+    if not manifest.is_file():
+        return False
+    digest = _read_manifest(manifest).get(path.name)
+    if digest is None:
+        return False
+    actual = file_sha256(path)
+    if actual != digest:
+        raise CheckpointError(f"refusing to load {path}: its sha256 {actual[:12]}... differs from the "
+                              f"{digest[:12]}... listed in {manifest}: the file was modified or corrupted after "
+                              "it was published")
+    return True
+
+
+def write_manifest(folder: str | os.PathLike, pattern: str = "*.pt") -> Path:
+    """Write ``folder/SHA256SUMS`` (atomically): the sha256 of every ``pattern`` file in ``folder``."""
+    folder = Path(folder)
+    lines = [f"{file_sha256(p)}  {p.name}\n" for p in sorted(folder.glob(pattern)) if p.is_file()]
+    return atomic_write_text(folder / MANIFEST_NAME, "".join(lines))
 
 
 # ================================================================================= any artefact
@@ -87,15 +139,17 @@ def _cause(err: BaseException) -> str:
 
 def load_tensors(path: str | os.PathLike, map_location: str | torch.device | None = None) -> Any:
     """``torch.load(path, weights_only=True)`` (tensors and builtins, never pickled code), its content
-    checksum verified when it has one (the checksum entry is removed from the returned payload).
+    checksum verified when it has one (the checksum entry is removed from the returned payload), and
+    first its bytes against the folder's :data:`MANIFEST_NAME` when that lists it (:func:`check_manifest`).
 
     Raises:
         CheckpointError: naming ``path`` and the cause (no such file, not a plain-tensor torch file,
-            a truncated or corrupted file, a checksum mismatch).
+            a truncated or corrupted file, a checksum or manifest mismatch).
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"refusing to load {path}: no such file")
+    check_manifest(path)  # before reading it: its sha256 in the folder's manifest, when it is listed there
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # unpickling, zip, KeyError from a corrupted data.pkl, EOF, ...

@@ -4,6 +4,7 @@ directories; TensorBoard keeps every point across resumes."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import struct
 import time
@@ -220,9 +221,12 @@ def test_resume_refuses_another_algorithm_or_world_and_allows_a_longer_run(tmp_p
 def test_logs_of_a_run_without_checkpoint_are_not_mixed_into_a_new_run(tmp_path):
     (tmp_path / "tb").mkdir()
     (tmp_path / "metrics.jsonl").write_text('{"frames": 64}\n')
-    for resume in (False, "auto"):
-        with pytest.raises(FileExistsError, match="holds metrics.jsonl, tb of a run that stopped before its first"):
-            PolicyTrainer(tiny_config("height", resume=resume), tmp_path, fake_env_factory)
+    with pytest.raises(FileExistsError, match="holds metrics.jsonl, tb of a run that stopped before its first"):
+        PolicyTrainer(tiny_config("height"), tmp_path, fake_env_factory)
+    # resume=auto starts that run afresh: its logs are replaced, never mixed in
+    with PolicyTrainer(tiny_config("height", resume="auto"), tmp_path, fake_env_factory) as trainer:
+        trainer.train()
+    assert [json.loads(line)["frames"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()] == [64]
 
 
 class _LaterClock:
