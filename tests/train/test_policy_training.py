@@ -634,12 +634,15 @@ def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
             row[outcome] = 1
             rows.append(row)
         write_records_csv(job / "records.csv", rows)
+        (job / "summary.json").write_text(json.dumps({"policy": policy, "seed": 0, "eval_seed": 7,
+                                                      "setting": "train"}))
         (job / "tb").mkdir()  # not published
     out = tmp_path / "published"
     written = publish(sweep, out, runs=[run])
     assert (out / "eval" / "height_none_train_seed0" / "records.csv").is_file()
     assert not (out / "eval" / "height_none_train_seed0" / "tb").exists()
     assert (out / "checkpoints" / "height_seed0.pt").is_file() and "markdown" in written
+    assert (out / "checkpoints" / "SHA256SUMS").read_text().endswith("  height_seed0.pt\n")
     assert "| train |" in (out / "table2.md").read_text()
     with pytest.raises(FileNotFoundError, match="no records.csv"):
         publish(tmp_path / "runs", out)
