@@ -43,6 +43,20 @@ def rollout(setting: str, num_envs: int, steps: int, seed: int) -> list[dict]:
     return episodes
 
 
+def _count(minimum: int):
+    """argparse type: an integer >= ``minimum`` (the error names the value and the bound)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} must be an integer >= {minimum}")
+        return value
+
+    return parse
+
+
 def _rollout_main(args) -> None:
     episodes = rollout(args.setting, args.num_envs, args.steps, args.seed)
     print(f"random policy, setting={args.setting}, {args.num_envs} envs x {args.steps} steps: "
@@ -78,10 +92,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="prism-rl")
     sub = parser.add_subparsers(dest="command", required=True)
     ro = sub.add_parser("rollout", help="random-policy rollout printing episode outcomes")
-    ro.add_argument("--setting", default="train")
-    ro.add_argument("--num-envs", type=int, default=4)
-    ro.add_argument("--steps", type=int, default=500)
-    ro.add_argument("--seed", type=int, default=0)
+    from prism_rl.sim import SETTINGS
+
+    ro.add_argument("--setting", default="train", choices=list(SETTINGS))
+    ro.add_argument("--num-envs", type=_count(1), default=4)
+    ro.add_argument("--steps", type=_count(1), default=500)
+    ro.add_argument("--seed", type=_count(0), default=0)
     sub.add_parser("headroom", help="model-predictive headroom probe, one cell per Hydra job (conf/headroom.yaml)")
     sub.add_parser("headroom-report", help="headroom table and figure from probe cells")
     sub.add_parser("encoder-stats", help="add the statistics of z over its training split to an encoder checkpoint "

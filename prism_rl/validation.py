@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import re
 import types
 import typing
@@ -142,6 +143,11 @@ def _plural(tp) -> str:
     return {int: "integers", float: "finite numbers", str: "strings", bool: "booleans"}.get(tp, _describe(tp))
 
 
+def _is_bool(value: Any) -> bool:
+    """``bool`` or numpy's ``bool_`` (neither is a number here)."""
+    return isinstance(value, bool) or type(value).__name__ == "bool_"
+
+
 def coerce(value: Any, tp: Any) -> Any:
     """``value`` converted to annotation ``tp`` (see the module docstring), or ``_Bad``.
 
@@ -154,16 +160,16 @@ def coerce(value: Any, tp: Any) -> Any:
         if isinstance(value, bool):
             return value
         raise _Bad(f"must be {_describe(tp)}")
-    if tp is int:
-        if isinstance(value, bool):
+    if tp is int:  # Python and numpy integers alike, and integral floats (Hydra's 2e8, numpy's 90.0)
+        if _is_bool(value):
             raise _Bad("must be an integer")
-        if isinstance(value, int):
+        if isinstance(value, numbers.Integral):
             return int(value)
-        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        if isinstance(value, numbers.Real) and math.isfinite(value) and float(value).is_integer():
             return int(value)
         raise _Bad("must be an integer")
     if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if _is_bool(value) or not isinstance(value, numbers.Real):
             raise _Bad("must be a finite number")
         if not math.isfinite(value):
             raise _Bad("must be finite")

@@ -164,8 +164,9 @@ class InteractionDataConfig:
         c.require(self.interaction_radius is None or self.interaction_radius > 0, "interaction_radius",
                   "must be > 0 or null")
         split = self.split
-        c.require(min(split) >= 0 and math.isclose(sum(split), 1.0, abs_tol=1e-6) and split[0] > 0, "split",
-                  "must be three fractions (train, val, test) >= 0 summing to 1, train > 0")
+        c.require(min(split) > 0 and math.isclose(sum(split), 1.0, abs_tol=1e-6), "split",
+                  "must be three fractions (train, val, test) > 0 summing to 1 (the encoder's training picks "
+                  "its best epoch on val and reports test: an empty split would be written otherwise)")
         try:
             env_config({**self.env, "setting": self.setting}, f"{prefix}env.")
         except UnknownFieldError:

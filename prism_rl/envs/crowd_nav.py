@@ -71,6 +71,10 @@ class CrowdNavEnv(EnvBase):
             device = torch.device(device)
         except (RuntimeError, TypeError):
             raise ConfigError(f"device={device!r} unknown; allowed: cpu, cuda, cuda:<index>") from None
+        if device.type == "cuda":
+            from prism_rl.validation import check_device
+
+            check_device(str(device))  # MachineError naming the device, not torch's AssertionError
         self.config: SimConfig = make_config(setting, **overrides)
         if scenarios is not None:
             scenarios = list(scenarios)
