@@ -37,6 +37,12 @@ of the killed run are lost, their frames are not counted twice), and TensorBoard
 after the checkpoint are purged (the checkpoint's own step is kept) so the curves continue in the
 same run. :func:`resume_point` says what ``resume`` finds (and refuses another config); nothing is
 written to the run directory before the checkpoint, the encoder, the envs and the network are all built.
+A resume is therefore exact in counters, schedules and logs, not in weights (the frames after it differ).
+
+One process per run directory: the trainer holds ``<run_dir>/.lock`` (:mod:`prism_rl.runlock`) from
+its construction to :meth:`PolicyTrainer.close`; a second one is refused, a killed one's lock is taken
+over. At start it removes the temporary files of interrupted atomic writes, and ``resume=auto`` on a run
+without checkpoint (killed before its first one) starts it afresh, removing its logs.
 """
 
 from __future__ import annotations
