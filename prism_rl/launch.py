@@ -159,12 +159,14 @@ def _refusals() -> tuple[type[BaseException], ...]:
 
 def _job_errors() -> tuple[type[BaseException], ...]:
     """What a job reports as one line ``<command>: error:`` (exit 1) instead of a traceback: the
-    machine cannot run it (:class:`~prism_rl.validation.MachineError`), or the disk refuses a write
-    (:class:`~prism_rl.io.DiskWriteError`: full, quota, file-size limit)."""
+    machine cannot run it (:class:`~prism_rl.validation.MachineError`), the disk refuses a write
+    (:class:`~prism_rl.io.DiskWriteError`: full, quota, file-size limit), or another process took the
+    directory between the pre-flight and the job (:class:`~prism_rl.runlock.RunDirLocked`)."""
     from prism_rl.io import DiskWriteError
+    from prism_rl.runlock import RunDirLocked
     from prism_rl.validation import MachineError
 
-    return (MachineError, DiskWriteError)
+    return (MachineError, DiskWriteError, RunDirLocked)
 
 
 def check_config_dir(path: str | os.PathLike, config_name: str) -> Path:
