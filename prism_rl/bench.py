@@ -15,7 +15,7 @@ BENCHMARKS = {
     "transforms": "prism_rl.transforms.bench:main",
     "train": "prism_rl.train.bench:bench_throughput",
     "learning": "prism_rl.train.bench:bench_learning",
-    "robustness": "prism_rl.train.protocol:main",
+    "robustness": "prism_rl.eval.protocol:main",
 }
 
 

@@ -112,7 +112,7 @@ EVAL_CASES = [
     (["variant=goal", "render=maybe"], "render='maybe' must be true or false"),
     (["variant=goal", "num_threads=0"], "num_threads=0 must be null or an integer >= 1"),
     (["variant=goal", "device=gpu"], "device='gpu' unknown; allowed: cpu, cuda, cuda:<index>"),
-    (["variant=bogus"], "variant='bogus' unknown; allowed: height, prism, oracle, random, goal"),
+    (["variant=bogus"], "variant='bogus' unknown; allowed: height, prism, oracle, oracle_vis, vis, random, goal"),
     (["variant=goal", "ablation=z_zeroed"], "ablation='z_zeroed' needs variant=prism"),
     (["variant=height"], "checkpoint="),
     (["variant=goal", "+env.dt=inf"], "env.dt=inf must be finite"),

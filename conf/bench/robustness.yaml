@@ -1,4 +1,4 @@
-# python -m prism_rl.bench robustness: the learner protocol (prism_rl.train.protocol).
+# python -m prism_rl.bench robustness: the learner protocol (prism_rl.eval.protocol).
 # Trains every (config, arm, seed) for a short fixed budget (the LR schedule of that budget), then
 # reads each run the same way: held-out success at the end and the training-window success late in
 # the run, which sorts runs into fast and slow ("stalled") ones.

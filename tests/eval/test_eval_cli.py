@@ -85,7 +85,7 @@ def test_config_composes_to_a_valid_evaluate_config(tmp_path):
 def test_bad_override_fails_before_any_work():
     from prism_rl.eval.config import EvaluateConfig
 
-    with pytest.raises(ValueError, match="variant='ppo' unknown; allowed: height, prism, oracle, random, goal"):
+    with pytest.raises(ValueError, match="variant='ppo' unknown; allowed: height, prism, oracle, oracle_vis, vis, random, goal"):
         EvaluateConfig.from_dict(_compose(["variant=ppo"]))
     with pytest.raises(ValueError, match=r"checkpoint='/nonexistent/height_train_seed0/checkpoints/final.pt': "
                                          "no such file"):

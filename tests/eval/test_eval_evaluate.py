@@ -100,7 +100,7 @@ def test_tampered_checkpoint_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("values, message", [
-    ({"variant": "ppo"}, "variant='ppo' unknown; allowed: height, prism, oracle, random, goal"),
+    ({"variant": "ppo"}, "variant='ppo' unknown; allowed: height, prism, oracle, oracle_vis, vis, random, goal"),
     ({"variant": "height", "ablation": "z_zeroed", "checkpoint": __file__},
      "ablation='z_zeroed' needs variant=prism"),
     ({"variant": "prism", "ablation": "z_noise"}, "ablation='z_noise' unknown; allowed: none, alpha_removed"),

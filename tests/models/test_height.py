@@ -43,6 +43,8 @@ def make_td(n: int = 4, visible=(3, 0, 14, 7), seed: int = 0, batch=None) -> Ten
     humans = torch.where(mask.unsqueeze(-1), humans, 0.0)
     stiffness = torch.rand(*batch, A, generator=g)
     stiffness[..., 0] = float("nan")
+    sees = torch.rand(*batch, A, generator=g) < 0.5
+    sees[..., 0] = False
     td = TensorDict(
         {
             keys.OBS_ROBOT: robot,
@@ -52,6 +54,7 @@ def make_td(n: int = 4, visible=(3, 0, 14, 7), seed: int = 0, batch=None) -> Ten
             keys.OBS_HUMAN_SLOT: slot,
             keys.OBS_LIDAR: torch.rand(*batch, R, generator=g) * 6,
             keys.AGENTS_STIFFNESS: stiffness,
+            keys.AGENTS_SEES_ROBOT: sees,
             keys.PRISM_Z: torch.randn(*batch, A, D, generator=g),
             keys.PRISM_ALPHA: torch.rand(*batch, A, generator=g),
             "is_init": torch.ones(*batch, 1, dtype=torch.bool),
@@ -122,6 +125,7 @@ def test_padded_rows_do_not_change_outputs(variant):
     noisy[keys.PRISM_Z] = torch.where(unseen.unsqueeze(-1), torch.randn(4, A, D) * 50, td[keys.PRISM_Z])
     noisy[keys.PRISM_ALPHA] = torch.where(unseen, torch.rand(4, A), td[keys.PRISM_ALPHA])
     noisy[keys.AGENTS_STIFFNESS] = torch.where(unseen, torch.rand(4, A), td[keys.AGENTS_STIFFNESS])
+    noisy[keys.AGENTS_SEES_ROBOT] = torch.where(unseen, torch.rand(4, A) < 0.5, td[keys.AGENTS_SEES_ROBOT])
     logits, value = logits_and_value(net, noisy)
     torch.testing.assert_close(logits, ref_logits, rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(value, ref_value, rtol=1e-5, atol=1e-6)
@@ -157,7 +161,8 @@ def test_visible_humans_change_outputs():
 def test_only_oracle_reads_stiffness():
     for variant in VARIANTS:
         reads = keys.AGENTS_STIFFNESS in build(variant).in_keys
-        assert reads == (variant == "oracle"), variant
+        assert reads == (variant in ("oracle", "oracle_vis")), variant
+        assert (keys.AGENTS_SEES_ROBOT in build(variant).in_keys) == (variant in ("vis", "oracle_vis")), variant
         assert (keys.PRISM_Z in variant_in_keys(variant)) == (variant == "prism")
     # height and prism run without the privileged key
     for variant in ("height", "prism"):
@@ -171,7 +176,7 @@ def test_only_oracle_reads_stiffness():
         net = build(variant)
         a, _ = logits_and_value(net, td)
         b, _ = logits_and_value(net, td2)
-        assert torch.allclose(a, b) == (variant != "oracle"), variant
+        assert torch.allclose(a, b) == (variant not in ("oracle", "oracle_vis")), variant
 
 
 def test_prism_style_inputs_change_outputs():

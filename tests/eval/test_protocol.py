@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import t as student_t
 
-from prism_rl.train.protocol import ProtocolConfig, load_protocol, main, run_overrides, summarise, window_rates
+from prism_rl.eval.protocol import ProtocolConfig, load_protocol, main, run_overrides, summarise, window_rates
 
 TINY = {
     "frames": 128, "window": [64, 128], "slow_threshold": 0.2, "final_episodes": 3, "regime": "paper",
