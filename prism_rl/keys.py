@@ -24,8 +24,18 @@ Ground truth for PRISM (per agent slot, robot in slot 0):
   of consecutive positions (zero at reset); ``AGENTS_VALID`` ``[N, A]`` bool;
   ``AGENTS_ID`` ``[N, A]`` int64, stable within an episode, new for every episode, -1 for padding
   (episodes are counted from the last seeding, so a re-seeded env replays the same ids).
-- ``AGENTS_STIFFNESS`` ``[N, A]`` float: privileged mu (NaN for the robot and padding).
-- ``AGENTS_SEES_ROBOT`` ``[N, A]`` bool: privileged, the human reacts to the robot
+  ``AGENTS_VALID`` covers every present human, occluded ones included (what the paper's PRISM
+  histories are built from).
+- ``AGENTS_OBSERVED`` ``[N, A]`` bool: the robot (slot 0) and every present human in the robot's
+  line of sight now (the agent-slot view of ``OBS_HUMAN_MASK``); the perception-faithful validity
+  for the PRISM transforms (``prism_transforms(valid_key=AGENTS_OBSERVED)``).
+
+Privileged ground truth, only with ``CrowdNavEnv(privileged=True)`` (absent from the specs and the
+tensordicts otherwise; the oracle / vis policy variants, the dataset builder and the headroom probe
+ask for it):
+
+- ``AGENTS_STIFFNESS`` ``[N, A]`` float: the true mu (NaN for the robot and padding).
+- ``AGENTS_SEES_ROBOT`` ``[N, A]`` bool: the human reacts to the robot
   (``Scenario.human_sees_robot``; False for the robot and padding).
 
 Episode statistics ``("episode", name)`` ``[N, 1]`` (running values; final when ``done``):
@@ -53,8 +63,11 @@ AGENTS_POSITION = (AGENTS, "position")
 AGENTS_VELOCITY = (AGENTS, "velocity")
 AGENTS_VALID = (AGENTS, "valid")
 AGENTS_ID = (AGENTS, "id")
+AGENTS_OBSERVED = (AGENTS, "observed")
 AGENTS_STIFFNESS = (AGENTS, "stiffness")
 AGENTS_SEES_ROBOT = (AGENTS, "sees_robot")
+#: the ground-truth keys ``CrowdNavEnv(privileged=True)`` adds
+PRIVILEGED_KEYS = (AGENTS_STIFFNESS, AGENTS_SEES_ROBOT)
 
 ACTION = "action"
 REWARD = "reward"

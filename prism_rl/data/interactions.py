@@ -328,7 +328,8 @@ def _make_env(cfg: InteractionDataConfig):
     from prism_rl.envs import CrowdNavEnv
     from prism_rl.transforms import TrajectoryHistory
 
-    base = CrowdNavEnv(num_envs=cfg.num_envs, setting=cfg.setting, seed=cfg.seed, **cfg.env)
+    # privileged: the targets' true mu is the dataset's label
+    base = CrowdNavEnv(num_envs=cfg.num_envs, setting=cfg.setting, seed=cfg.seed, privileged=True, **cfg.env)
     env = TransformedEnv(base, TrajectoryHistory(T=cfg.history, dt=base.config.dt))
     return env, base.config
 

@@ -19,7 +19,9 @@ from prism_rl.sim import Scenario, SimConfig, World, make_config, sample_scenari
 from prism_rl.validation import ConfigError
 
 _OBS_FIELDS = ("robot", "robot_velocity", "humans", "human_mask", "human_slot", "lidar", "time_left")
-_AGENT_FIELDS = ("position", "velocity", "valid", "id", "stiffness", "sees_robot")
+_AGENT_FIELDS = ("position", "velocity", "valid", "observed", "id")
+#: the ground-truth agent fields added by ``privileged=True``
+_PRIVILEGED_FIELDS = ("stiffness", "sees_robot")
 
 
 class CrowdNavEnv(EnvBase):
@@ -36,6 +38,10 @@ class CrowdNavEnv(EnvBase):
             over successive resets (env order within one reset call); each is checked against this
             env first (:meth:`~prism_rl.sim.Scenario.check`: counts within the slots, inside the
             arena, clear of boxes), a problem naming ``scenarios[i].<field>``.
+        privileged: also output the ground truth no robot perceives, ``("agents", "stiffness")``
+            (the true mu) and ``("agents", "sees_robot")`` (:data:`prism_rl.keys.PRIVILEGED_KEYS`);
+            off by default, so a policy that flattens the observation cannot train on them. The
+            oracle / vis policy variants, the dataset builder and the headroom probe ask for it.
         **overrides: any :class:`~prism_rl.sim.SimConfig` field, e.g. ``lidar_rays=90``,
             ``action_space="continuous"``, ``robot_visible_fraction=0.2``.
 
@@ -49,6 +55,8 @@ class CrowdNavEnv(EnvBase):
         >>> td = env.rollout(10, break_when_any_done=False)
         >>> td["next", "observation", "humans"].shape
         torch.Size([4, 10, 14, 4])
+        >>> ("agents", "stiffness") in td.keys(True)  # ground truth only with privileged=True
+        False
         >>> env.close()
     """
 
@@ -61,8 +69,11 @@ class CrowdNavEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device = "cpu",
         scenarios: Sequence[Scenario] | None = None,
+        privileged: bool = False,
         **overrides,
     ):
+        if not isinstance(privileged, (bool, np.bool_)):
+            raise ConfigError(f"privileged={privileged!r} must be true or false")
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ConfigError(f"num_envs={num_envs!r} must be an integer >= 1")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
@@ -86,6 +97,7 @@ class CrowdNavEnv(EnvBase):
                 s.check(self.config, f"scenarios[{i}]")  # fits the env's slots and arena, clear of boxes
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.num_envs = int(num_envs)
+        self.privileged = bool(privileged)
         self.scenarios = scenarios
         self._scenario_cursor = 0
         #: per env, the Scenario being played and (when replaying ``scenarios``) its list index (-1 otherwise)
@@ -117,11 +129,13 @@ class CrowdNavEnv(EnvBase):
             position=Unbounded(shape=(n, a, 2), dtype=f32, device=dev),
             velocity=Unbounded(shape=(n, a, 2), dtype=f32, device=dev),
             valid=Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev),
+            observed=Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev),
             id=Unbounded(shape=(n, a), dtype=torch.int64, device=dev),
-            stiffness=Unbounded(shape=(n, a), dtype=f32, device=dev),
-            sees_robot=Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev),
             shape=(n,), device=dev,
         )
+        if self.privileged:
+            agents["stiffness"] = Unbounded(shape=(n, a), dtype=f32, device=dev)
+            agents["sees_robot"] = Binary(n=a, shape=(n, a), dtype=torch.bool, device=dev)
         episode = Composite(
             {name: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=dev) for name in keys.EPISODE_OUTCOMES}
             | {name: Unbounded(shape=(n, 1), dtype=f32, device=dev) for name in keys.EPISODE_METRICS},
@@ -184,10 +198,12 @@ class CrowdNavEnv(EnvBase):
             "position": t(obs["agents_position"]),
             "velocity": t(obs["agents_velocity"]),
             "valid": t(obs["agents_valid"], torch.bool),
+            "observed": t(obs["agents_observed"], torch.bool),
             "id": t(obs["agents_id"], torch.int64),
-            "stiffness": t(obs["agents_stiffness"]),
-            "sees_robot": t(obs["agents_sees_robot"], torch.bool),
         }
+        if self.privileged:
+            agents["stiffness"] = t(obs["agents_stiffness"])
+            agents["sees_robot"] = t(obs["agents_sees_robot"], torch.bool)
         episode = {name: t(obs[name][:, None], torch.bool) for name in keys.EPISODE_OUTCOMES}
         episode |= {name: t(obs[name][:, None]) for name in keys.EPISODE_METRICS}
         source = {keys.OBSERVATION: observation, keys.AGENTS: agents, keys.EPISODE: episode}

@@ -58,10 +58,11 @@ def merge_env_config(train_env: Mapping[str, Any] | None, eval_env: Mapping[str,
 
 
 def _crowd_env_factory(env_cfg: Mapping[str, Any], device: str, eval_seed: int) -> Callable:
-    def make(num_envs: int, scenarios):
+    def make(num_envs: int, scenarios, privileged: bool = False):
         from prism_rl.envs import make_env
 
-        return make_env(dict(env_cfg), num_envs=num_envs, seed=eval_seed, device=device, scenarios=scenarios)
+        return make_env(dict(env_cfg), num_envs=num_envs, seed=eval_seed, device=device, scenarios=scenarios,
+                        privileged=privileged)
 
     return make
 
@@ -215,7 +216,7 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
 
     def make_env(num_envs: int, scenarios):
         def factory(n, seed, dev, env_mapping):
-            return base_factory(n, scenarios)
+            return base_factory(n, scenarios, privileged=bool(env_mapping.get("privileged", False)))
 
         return build_env(cfg, num_envs, eval_seed, net, encoder, factory)
 

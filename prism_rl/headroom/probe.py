@@ -150,7 +150,8 @@ def _make_env(cfg: HeadroomConfig, scenarios, num_envs: int):
     """The replaying env (+ PRISM transforms for ``estimated``) and the regression head."""
     from prism_rl.envs import make_env
 
-    base = make_env(dict(cfg.env), num_envs=num_envs, seed=cfg.eval_seed, scenarios=scenarios)
+    # privileged: the planner is handed the ground truth (true mu, who sees the robot)
+    base = make_env(dict(cfg.env), num_envs=num_envs, seed=cfg.eval_seed, scenarios=scenarios, privileged=True)
     if cfg.crowd_model != "estimated":
         return base, base, None
     from torchrl.envs import TransformedEnv

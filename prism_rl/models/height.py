@@ -120,6 +120,7 @@ __all__ = [
     "HeightActorCritic",
     "make_height_actor_critic",
     "variant_in_keys",
+    "variant_needs_privileged",
     "min_lidar_rays",
 ]
 
@@ -289,6 +290,21 @@ def variant_in_keys(variant: str, time_input: bool = False) -> list:
     if variant != "height":
         keys += [OBS_HUMAN_SLOT, *_VARIANT_EXTRAS[variant]]
     return keys
+
+
+def variant_needs_privileged(variant: str) -> bool:
+    """Whether ``variant`` reads ground truth only ``CrowdNavEnv(privileged=True)`` outputs
+    (``oracle``, ``oracle_vis``, ``vis``).
+
+    Examples:
+        >>> variant_needs_privileged("height"), variant_needs_privileged("oracle")
+        (False, True)
+    """
+    from prism_rl.keys import PRIVILEGED_KEYS
+
+    if variant not in _VARIANT_EXTRAS:
+        raise ValueError(f"policy.variant={variant!r} unknown; allowed: {', '.join(VARIANTS)}")
+    return any(key in PRIVILEGED_KEYS for key in _VARIANT_EXTRAS[variant])
 
 
 def _conv_out_len(length: int, kernels: Sequence[int], strides: Sequence[int]) -> int:

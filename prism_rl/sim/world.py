@@ -390,6 +390,7 @@ class World:
             "agents_position": agents_pos,
             "agents_velocity": (agents_pos - self.prev_agents_position) / cfg.dt,
             "agents_valid": valid,
+            "agents_observed": np.concatenate([np.ones((n, 1), bool), visible], axis=1),
             "agents_id": ids,
             "agents_stiffness": np.concatenate([np.full((n, 1), np.nan), crowd.stiffness], axis=1),
             "agents_sees_robot": np.concatenate([np.zeros((n, 1), bool), crowd.sees_robot], axis=1),

@@ -26,6 +26,8 @@ EPISODE_RETURN_KEY = "episode_reward"
 
 
 def default_env_factory(num_envs: int, seed: int, device: str, env_cfg: Mapping[str, Any]):
+    """``CrowdNavEnv`` from the run's env mapping (``privileged: true`` in it adds the ground-truth
+    keys: :func:`build_env` sets it for the variants that read them)."""
     from prism_rl.envs import CrowdNavEnv
 
     env_cfg = dict(env_cfg)
@@ -49,11 +51,19 @@ def load_frozen_encoder(ref: EncoderRef, device: str) -> torch.nn.Module:
 
 def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic,
               encoder: torch.nn.Module | None, env_factory: Callable | None = None):
-    """The training / evaluation env: base env [+ PRISM transforms] + InitTracker + primer + RewardSum."""
+    """The training / evaluation env: base env [+ PRISM transforms] + InitTracker + primer + RewardSum.
+
+    The factory's env mapping holds ``privileged: true`` for the variants that read ground truth
+    (:func:`~prism_rl.models.height.variant_needs_privileged`), so only those envs output it."""
     from torchrl.envs import Compose, InitTracker, RewardSum, TransformedEnv
 
+    from prism_rl.models.height import variant_needs_privileged
+
     factory = env_factory or default_env_factory
-    base = factory(num_envs, seed, cfg.device, cfg.env)
+    env_cfg = dict(cfg.env)
+    if variant_needs_privileged(cfg.policy.variant):
+        env_cfg["privileged"] = True
+    base = factory(num_envs, seed, cfg.device, env_cfg)
     transforms = []
     if cfg.policy.variant == "prism":
         from prism_rl.transforms import prism_transforms

@@ -4,6 +4,16 @@
 built in that order by :func:`prism_transforms`. The transforms know only TensorDict keys (the
 defaults are :mod:`prism_rl.keys`), so they compose onto any TorchRL env that exposes per-agent
 positions ``[*B, A, 2]`` and a validity mask ``[*B, A]``.
+
+What the outputs cover: with the default ``valid_key=("agents", "valid")`` every present human has
+a history, an estimate ``("prism", "z")`` and a confidence, occluded ones included (the paper's
+setting, and what the published results use): a policy that reads ``z`` per agent slot, rather than
+gathering the visible rows through ``("observation", "human_slot")`` as
+:class:`~prism_rl.models.height.HeightActorCritic` does, sees estimates of humans the robot cannot
+see. ``valid_key=("agents", "observed")`` (:data:`prism_rl.keys.AGENTS_OBSERVED`: present and in the
+robot's line of sight) is the perception-faithful choice: histories hold only the frames the robot
+saw, so ``z`` and ``alpha`` come from what it perceived (pass ``velocity_key=None`` too for
+velocities from observed frames alone).
 """
 
 from __future__ import annotations
@@ -62,7 +72,10 @@ def prism_transforms(
         beta, gamma: :class:`StyleConfidence` smoothing and kernel width.
         position_key ... min_speed: :class:`TrajectoryHistory` inputs by role (defaults match
             :class:`prism_rl.envs.CrowdNavEnv`); ``robot_index`` is also the slot
-            :class:`StyleEncoder` never takes as a target.
+            :class:`StyleEncoder` never takes as a target. ``valid_key``: ``("agents", "valid")``
+            (default, every present human) or ``("agents", "observed")`` (the perception-faithful
+            choice: only humans in the robot's line of sight; see the module docstring). Keys given
+            as lists (a YAML ``prism.valid_key=[agents,observed]``) are read as tuples.
         reset_key: passed to all three (default: the env's reset keys).
         history_output: ``"every_step"`` (default): ``("prism", "history")`` holds every env's
             local-frame history at every step. ``"when_encoding"``: only the rows of the envs due
@@ -86,6 +99,9 @@ def prism_transforms(
         >>> t[0].T
         30
     """
+    position_key, velocity_key, valid_key, id_key, heading_key, reset_key = (
+        tuple(k) if isinstance(k, list) else k
+        for k in (position_key, velocity_key, valid_key, id_key, heading_key, reset_key))
     encoder_t = getattr(encoder, "T", None)
     if T is None:
         T = encoder_t if isinstance(encoder_t, int) and not isinstance(encoder_t, bool) else 30

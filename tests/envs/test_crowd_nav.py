@@ -199,7 +199,7 @@ def test_spin_and_backward_penalties():
 def test_observation_frames_and_masks():
     sc = scenario(robot=(0.0, 0.0), heading=np.pi / 2, humans=[(0.0, 2.0), (-1.0, 0.0), (3.0, 0.0)],
                   boxes=[(2.0, 0.0, 0.3, 0.3)], sees=[False, False, False])
-    env = CrowdNavEnv(num_envs=1, scenarios=[sc])
+    env = CrowdNavEnv(num_envs=1, scenarios=[sc], privileged=True)
     td = env.reset()
     # robot faces +y: the human at (0, 2) is 2 m ahead (rel x = 2); (-1, 0) is 1 m to the right (rel y = -1)
     humans, mask, slot = td[keys.OBS_HUMANS][0], td[keys.OBS_HUMAN_MASK][0], td[keys.OBS_HUMAN_SLOT][0]
@@ -209,11 +209,45 @@ def test_observation_frames_and_masks():
     torch.testing.assert_close(humans[1, :2], torch.tensor([2.0, 0.0]), atol=1e-5, rtol=0)
     assert humans[2:].abs().sum() == 0
     assert td[keys.AGENTS_VALID][0].tolist()[:5] == [True, True, True, True, False]
+    # observed: the robot and the humans in its line of sight (slot 3 is behind the box)
+    assert td[keys.AGENTS_OBSERVED][0].tolist()[:5] == [True, True, True, False, False]
     stiff = td[keys.AGENTS_STIFFNESS][0]
     assert torch.isnan(stiff[0]) and torch.isnan(stiff[4:]).all() and (stiff[1:4] == 0.5).all()
     np.testing.assert_allclose(td[keys.AGENTS_POSITION][0, 3].numpy(), [3.0, 0.0])
     assert td[keys.OBS_LIDAR][0, 0].item() == pytest.approx(4.5)  # straight ahead (+y) to the wall
     assert td[keys.OBS_LIDAR][0, 135].item() == pytest.approx(1.7, abs=1e-5)  # ray 135: -x... 270 deg = +x
+    env.close()
+
+
+def test_privileged_keys_are_opt_in():
+    """Without ``privileged=True`` the ground truth is in neither the specs nor the tensordicts."""
+    env = CrowdNavEnv(num_envs=2, seed=0)
+    td = env.rollout(3, break_when_any_done=False)
+    spec_keys = set(env.observation_spec.keys(True, True))
+    for key in keys.PRIVILEGED_KEYS:
+        assert key not in spec_keys and key not in td.keys(True) and ("next", *key) not in td.keys(True)
+    assert keys.AGENTS_OBSERVED in spec_keys
+    env.close()
+    env = CrowdNavEnv(num_envs=2, seed=0, privileged=True)
+    check_env_specs(env, seed=0)
+    td = env.rollout(3, break_when_any_done=False)
+    for key in keys.PRIVILEGED_KEYS:
+        assert key in env.observation_spec.keys(True, True) and ("next", *key) in td.keys(True)
+    env.close()
+    with pytest.raises(ValueError, match="privileged='yes' must be true or false"):
+        CrowdNavEnv(privileged="yes")
+
+
+def test_observed_is_the_agent_slot_view_of_the_human_mask():
+    env = CrowdNavEnv(num_envs=3, seed=2, setting="more_constrained")
+    td = env.rollout(20, break_when_any_done=False)
+    obs = td["next"]
+    observed, slot, mask = obs[keys.AGENTS_OBSERVED], obs[keys.OBS_HUMAN_SLOT], obs[keys.OBS_HUMAN_MASK]
+    from_rows = torch.zeros_like(observed)
+    from_rows[..., 0] = True
+    from_rows.scatter_(-1, slot.clamp(min=0), mask | from_rows.gather(-1, slot.clamp(min=0)))
+    assert torch.equal(observed, from_rows)
+    assert not (observed & ~obs[keys.AGENTS_VALID]).any()
     env.close()
 
 

@@ -207,3 +207,22 @@ def test_only_visibility_variants_read_sees_robot(tmp_path):
             trainer.close()
         same = all(torch.equal(nets[0][k], nets[1][k]) for k in nets[0])
         assert same == (variant == "oracle"), variant
+
+
+@pytest.mark.parametrize("variant", ["height", "oracle", "oracle_vis", "vis"])
+def test_only_the_ground_truth_variants_get_a_privileged_env(variant):
+    """The real env of a run outputs the true mu / visibility flag only for the variants that read them."""
+    from prism_rl.models import HeightActorCritic
+    from prism_rl.train.rollout import build_env
+
+    cfg = tiny_config(variant)
+    cfg.policy.lidar_rays = 180
+    env = build_env(cfg, 2, 0, HeightActorCritic(cfg.policy), None)
+    try:
+        td = env.rollout(2, break_when_any_done=False)
+        present = {key for key in keys.PRIVILEGED_KEYS if ("next", *key) in td.keys(True)}
+        wanted = {key for key in keys.PRIVILEGED_KEYS if key in variant_in_keys(variant)}
+        assert present == (set(keys.PRIVILEGED_KEYS) if variant != "height" else set())
+        assert wanted <= present
+    finally:
+        env.close()

@@ -144,6 +144,25 @@ def test_check_env_specs_on_crowd_nav_env():
         env.close()
 
 
+def test_observed_validity_keeps_only_what_the_robot_saw():
+    """``valid_key=("agents", "observed")``: a history frame exists only where the robot saw the human."""
+    crowd_nav = pytest.importorskip("prism_rl.envs.crowd_nav")
+    env = crowd_nav.CrowdNavEnv(num_envs=3, setting="more_constrained", seed=1)
+    encoder = PrismEncoder(d_model=16, heads=2)
+    # a YAML list reads as the nested key
+    env = TransformedEnv(env, prism_transforms(encoder, every=5, valid_key=["agents", "observed"]))
+    try:
+        check_env_specs(env, seed=0)
+        td = env.rollout(40, break_when_any_done=False)["next"]
+        current = td[keys.PRISM_HISTORY_MASK][..., -1]
+        assert torch.equal(current, td[keys.AGENTS_OBSERVED])
+        hidden = td[keys.AGENTS_VALID] & ~td[keys.AGENTS_OBSERVED]
+        assert hidden.any(), "the scenario has occluded humans"
+        assert not current[hidden].any()
+    finally:
+        env.close()
+
+
 # ------------------------------------------------ history_output="when_encoding" (issue 14)
 def _rollouts(make_env, steps, **kw):
     """The same seeded rollout with the default and the lean history output."""
