@@ -17,7 +17,8 @@ Per ``(config, arm)`` the report gives the number of seeds and of slow seeds, th
 with a Student-t interval across seeds, and each arm's difference from ``height`` (Welch's t interval
 across seeds; seeds of two arms are not paired). Run directories: ``<runs>/<config>/<arm>_seed<k>``
 (``resume=auto``: a killed run continues, a finished one is only read). Outputs in ``--out``:
-``results.json`` (every run and every aggregate), ``results.md`` (the table), ``curves.png``.
+``results.json`` (every run and every aggregate), ``results.md`` (the table), ``curves.png`` and
+``curves.csv`` (every run's training-window rates per update, and its held-out evaluations).
 
 Two processes may share the machine when their ``--seeds`` or ``--configs`` are disjoint (each run
 directory has one writer); ``--report-only`` then reads everything that exists.
@@ -151,7 +152,8 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
            **{f"final_{k}": ev[k] for k in FINAL_RATES},
            **{f"window_{k}": (window or {}).get(k, float("nan")) for k in WINDOW_RATES}}
     out["slow"] = bool(window is not None and window["success_rate"] <= protocol.slow_threshold)
-    out["curve"] = [[r["frames"], r["episode/success_rate"]] for r in rows if "episode/success_rate" in r]
+    out["curve"] = [[r["frames"], *(r[f"episode/{k}"] for k in WINDOW_RATES)] for r in rows
+                    if all(f"episode/{k}" in r for k in WINDOW_RATES)]
     evals = run_dir / "eval.jsonl"
     if evals.is_file():
         out["eval_curve"] = [[e["frames"], e["success_rate"]] for e in read_jsonl(evals)]
@@ -252,7 +254,8 @@ def plot(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]], prot
     for ax, config in zip(axes.ravel(), configs):
         for arm, seeds in runs[config].items():
             colour = f"C{arms.index(arm)}"
-            curves = [np.asarray(r["curve"], dtype=float).reshape(-1, 2) for _, r in sorted(seeds.items())]
+            curves = [np.asarray(r["curve"], dtype=float).reshape(-1, 1 + len(WINDOW_RATES))
+                      for _, r in sorted(seeds.items())]
             for i, curve in enumerate(c for c in curves if len(c)):
                 ax.plot(curve[:, 0] / 1e6, curve[:, 1], color=colour, lw=0.9, alpha=0.8, label=arm if i == 0 else None)
         ax.axhline(protocol.slow_threshold, color="grey", lw=0.8, ls="--")
@@ -270,6 +273,19 @@ def plot(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]], prot
     fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     tmp.replace(path)
+
+
+def curves_csv(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> str:
+    """Every run's curves as CSV rows ``config,arm,seed,source,frames,<rates>``: ``source`` is ``window``
+    (the training-window rates of each update) or ``eval`` (the periodic held-out success)."""
+    lines = ["config,arm,seed,source,frames," + ",".join(WINDOW_RATES)]
+    for config, arms in runs.items():
+        for arm, seeds in arms.items():
+            for seed, r in sorted(seeds.items()):
+                lines += [f"{config},{arm},{seed},window,{int(f)}," + ",".join(f"{v:.4f}" for v in rates)
+                          for f, *rates in r["curve"]]
+                lines += [f"{config},{arm},{seed},eval,{int(f)},{v:.4f},," for f, v in r.get("eval_curve", [])]
+    return "\n".join(lines) + "\n"
 
 
 def train_and_evaluate(protocol: ProtocolConfig, config: str, arm: str, seed: int, run_dir: Path,
@@ -350,6 +366,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=1) + "\n")
         atomic_write_text(out_dir / "results.md", markdown(summary, protocol, command))
         plot(runs, protocol, out_dir / "curves.png")
+        atomic_write_text(out_dir / "curves.csv", curves_csv(runs))
         print(markdown(summary, protocol, command))
     else:
         print("[robustness] no finished run to report yet")

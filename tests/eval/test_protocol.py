@@ -97,6 +97,9 @@ def test_tiny_protocol_trains_evaluates_and_reports(tmp_path):
     table = (out / "results.md").read_text()
     assert "| base | height | 2 (0, 1) |" in table and "| base | vis | 2 (0, 1) |" in table
     assert (out / "curves.png").stat().st_size > 0
+    header, *rows = (out / "curves.csv").read_text().splitlines()
+    assert header == "config,arm,seed,source,frames,success_rate,timeout_rate,collision_human_rate"
+    assert all(row.split(",")[:3] in (["base", a, s] for a in ("height", "vis") for s in "01") for row in rows)
     # a second call trains nothing: the finished runs are read as they are
     mtime = (runs / "base" / "height_seed0" / "final_eval.json").stat().st_mtime_ns
     again = main(args + ["--configs", "base", "--report-only"])
