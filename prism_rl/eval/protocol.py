@@ -160,13 +160,15 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     return out
 
 
-def _mean_ci(values: Sequence[float]) -> dict[str, Any]:
-    from prism_rl.eval.stats import t_interval
+def _mean_ci(values: Sequence[float], episodes: int | None = None) -> dict[str, Any]:
+    """Mean of per-seed rates with a logit-scale Student-t interval across seeds (inside [0, 1],
+    :func:`prism_rl.eval.stats.rate_t_interval`; ``episodes``: per seed, when known)."""
+    from prism_rl.eval.stats import rate_t_interval
 
     v = [x for x in values if math.isfinite(x)]
     if not v:
         return {"mean": float("nan"), "low": float("nan"), "high": float("nan"), "n": 0}
-    lo, hi = t_interval(v) if len(v) >= 2 else (float("nan"), float("nan"))
+    lo, hi = rate_t_interval(v, episodes=episodes) if len(v) >= 2 else (float("nan"), float("nan"))
     return {"mean": float(np.mean(v)), "low": lo, "high": hi, "n": len(v)}
 
 
@@ -183,7 +185,7 @@ def _welch(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
 
 def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> dict[str, dict[str, Any]]:
     """``runs[config][arm][seed]`` (:func:`read_run` figures) -> per config and arm: seeds, slow seeds,
-    held-out and training-window figures (mean and Student-t interval across seeds), and ``vs_height``
+    held-out and training-window figures (mean and logit-scale Student-t interval across seeds), and ``vs_height``
     (Welch's interval of the held-out success difference from ``height`` of the same config)."""
     out: dict[str, dict[str, Any]] = {}
     for config, arms in runs.items():
@@ -192,7 +194,9 @@ def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]])
             rows = [seeds[s] for s in sorted(seeds)]
             entry = {"seeds": sorted(seeds), "slow_seeds": [s for s in sorted(seeds) if seeds[s]["slow"]]}
             for name in [f"final_{k}" for k in FINAL_RATES] + [f"window_{k}" for k in WINDOW_RATES]:
-                entry[name] = _mean_ci([r[name] for r in rows])
+                n = {int(r["final_episodes"]) for r in rows if r.get("final_episodes")}
+                episodes = n.pop() if name.startswith("final_") and len(n) == 1 else None
+                entry[name] = _mean_ci([r[name] for r in rows], episodes)
             out[config][arm] = entry
         if "height" in arms:
             base = [arms["height"][s]["final_success_rate"] for s in sorted(arms["height"])]
@@ -233,7 +237,7 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
               f"{protocol.final_episodes} episodes of the fixed evaluation list, deterministic actions; "
               f"window: mean over the updates between {lo} and {hi} frames of the success rate of the last "
               f"training episodes; slow: window success <= {protocol.slow_threshold}. Intervals: Student-t "
-              "across seeds (95 %); vs height: Welch's t interval of the difference across seeds.", "",
+              "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference across seeds.", "",
               "```", command, "```", ""]
     return "\n".join(lines)
 

@@ -461,7 +461,7 @@ def shipped_provenance(cfg: QuickstartConfig) -> str:
     n_seeds = len(sc.seeds)
     lines.append(f"  Evaluated here: {sc.episodes} fixed scenarios per setting, the same for every policy and seed "
                  f"({sc.episodes * n_seeds} paired episodes per setting and policy, "
-                 f"{len(_settings()) * sc.episodes * n_seeds} over the {len(_settings())} settings); intervals: {'Student-t across the training seeds' if sc.ci_method == 't' else 'bootstrap'}.")
+                 f"{len(_settings()) * sc.episodes * n_seeds} over the {len(_settings())} settings); intervals: {'Student-t across the training seeds (logit scale for rates, inside [0, 1])' if sc.ci_method == 't' else 'bootstrap'}.")
     published = _shown(sc.checkpoint_dir().parent)
     lines.append(f"  {published}/ evaluates the same checkpoints on 500 scenarios per setting and seed "
                  f"({published}/README.md: what they show and how they were trained).")

@@ -274,7 +274,9 @@ def sweep_regime(summaries: Sequence[Mapping], expected: str | None = None) -> s
 def _caption(rows, summaries, cfg: ReportConfig, regime: str = "default") -> str:
     ci = cfg.ci
     how = ("two-stage bootstrap (training seeds, then episodes within each seed)" if ci.method == "hierarchical"
-           else "Student-t across training seeds (episode bootstrap where a method has one seed)")
+           else "Student-t across training seeds, on the logit scale for rates so they stay inside [0, 1], "
+                "plain for differences and means over successes; a rate of one seed: Wilson's score interval, "
+                "another metric of one seed: episode bootstrap")
     eval_seeds = sorted({s.get("eval_seed") for s in summaries if s.get("eval_seed") is not None})
     frames = defaultdict(set)
     for s in summaries:

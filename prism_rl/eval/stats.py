@@ -14,7 +14,12 @@ Intervals (level ``1 - a``, :class:`~prism_rl.eval.config.CIConfig`):
   one seed it is the plain episode bootstrap. With few seeds (3) the seed stage can only draw a
   few distinct combinations, so it tends to be narrow: prefer ``t`` or more seeds for claims.
 - ``t``: ``mean +- t_{1 - a/2, S - 1} * sd / sqrt(S)`` over the per-seed values (needs ``S >= 2``;
-  with one seed the episode bootstrap is used instead and the result says so).
+  with one seed the episode bootstrap is used instead and the result says so). For a *rate* (a
+  metric whose per-episode terms lie in [0, 1] with ``w = 1``: success, collisions, timeout,
+  intrusion ratio) the interval is taken on the logit scale and mapped back
+  (:func:`rate_t_interval`, ``method="logit_t"``), so it stays inside [0, 1]; a binary rate of one
+  seed gets Wilson's score interval (:func:`wilson_interval`, ``method="wilson"``). Differences
+  and means over successes keep the plain t interval.
 
 Paired differences ``A - B`` (e.g. PRISM - HEIGHT) are computed on the *same* episodes: per seed
 pair, the bootstrap draws one set of episode indices and applies it to both methods, so the
@@ -39,7 +44,8 @@ import numpy as np
 
 from prism_rl.eval.config import CI_METHODS, check
 
-__all__ = ["Interval", "interval", "paired_interval", "bootstrap_ci", "t_interval"]
+__all__ = ["Interval", "interval", "paired_interval", "bootstrap_ci", "t_interval", "rate_t_interval",
+           "wilson_interval"]
 
 #: A group: one training seed's terms. Single method: ``[(x, w)]``; paired: ``[(xa, wa), (xb, wb)]``.
 Terms = Sequence[tuple[np.ndarray, np.ndarray]]
@@ -55,7 +61,8 @@ class Interval:
         estimate: mean over seeds of the per-seed values (NaN when no seed has a defined value).
         low, high: interval bounds (NaN when undefined).
         seeds: seeds with a defined value; episodes: episodes per seed (their sum).
-        method: the method actually used (``hierarchical``, ``t`` or ``bootstrap`` for one seed).
+        method: the method actually used (``hierarchical``, ``t``, ``logit_t`` for rates,
+            ``wilson`` for a binary rate of one seed, or ``bootstrap`` for one seed).
         per_seed: the per-seed values.
     """
 
@@ -104,6 +111,17 @@ def _value(terms, idx: np.ndarray | None = None) -> np.ndarray | float:
     return total
 
 
+def _is_rate(terms) -> str | None:
+    """``"binary"`` (0 / 1 terms) or ``"fraction"`` (terms in [0, 1]) for a single-method rate
+    (``w = 1`` for every episode of every seed), else None."""
+    if any(len(t) != 1 for t in terms):
+        return None
+    xs = [t[0][0] for t in terms]
+    if not all((t[0][1] == 1.0).all() for t in terms) or not all(((x >= 0) & (x <= 1)).all() for x in xs):
+        return None
+    return "binary" if all(((x == 0) | (x == 1)).all() for x in xs) else "fraction"
+
+
 def _resampled(terms, replicates: int, rng: np.random.Generator) -> np.ndarray:
     """``[replicates]`` per-seed values over episode resamples (same indices for all terms: paired)."""
     n = terms[0][0].shape[0]
@@ -147,6 +165,14 @@ def interval(groups: Sequence[Terms], *, level: float = 0.95, method: str = "hie
         return Interval(nan, nan, nan, 0, episodes, method, tuple(values.tolist()))
     estimate = float(values[defined].mean())
     rng = np.random.default_rng(seed)
+    rate = _is_rate(terms)
+    if method == "t" and s >= 2 and rate:
+        lo, hi = rate_t_interval(values[defined], level, episodes=[t[0][0].shape[0] for t in terms])
+        return Interval(estimate, lo, hi, s, episodes, "logit_t", tuple(values.tolist()))
+    if method == "t" and s == 1 and rate == "binary":
+        x = terms[0][0][0]
+        lo, hi = wilson_interval(int(round(x.sum())), x.shape[0], level)
+        return Interval(estimate, lo, hi, 1, episodes, "wilson", tuple(values.tolist()))
     if method == "t" and s >= 2:
         lo, hi = t_interval(values[defined], level)
         return Interval(estimate, lo, hi, s, episodes, "t", tuple(values.tolist()))
@@ -187,3 +213,64 @@ def t_interval(values, level: float = 0.95) -> tuple[float, float]:
     half = float(student_t.ppf(0.5 + level / 2.0, v.size - 1)) * float(v.std(ddof=1)) / math.sqrt(v.size)
     m = float(v.mean())
     return m - half, m + half
+
+
+def rate_t_interval(values, level: float = 0.95, episodes=None) -> tuple[float, float]:
+    """Student-t interval across seeds of the mean of rates ``values`` ``[S]`` (S >= 2) on the logit
+    scale, mapped back: inside [0, 1] whatever the spread.
+
+    Each per-seed rate ``p`` of ``n`` episodes (``episodes``: one count per seed or one for all;
+    None: ``p`` clipped to [1e-4, 1 - 1e-4]) enters as the empirical logit
+    ``log((p n + 0.5) / (n - p n + 0.5))``, so 0 and 1 stay finite. The bounds are widened, where
+    needed, to hold the arithmetic mean of the rates (what the tables report); seeds that agree
+    exactly give that value as both bounds.
+
+    Examples:
+        >>> lo, hi = rate_t_interval([0.9, 1.0, 0.86], episodes=50)
+        >>> 0.0 <= lo < 0.92 < hi <= 1.0
+        True
+        >>> t_interval([0.9, 1.0, 0.86])[1] > 1.0  # the plain t interval runs past 1
+        True
+    """
+    from scipy.special import expit, logit
+    from scipy.stats import t as student_t
+
+    p = np.asarray(values, dtype=np.float64).reshape(-1)
+    check(p.size >= 2, f"rate_t_interval needs >= 2 values, got {p.size}")
+    check(bool(((p >= 0) & (p <= 1)).all()), f"rate_t_interval: rates must lie in [0, 1], got {p.tolist()}")
+    mean = float(p.mean())
+    if np.all(p == p[0]):
+        return mean, mean
+    if episodes is None:
+        z = logit(np.clip(p, 1e-4, 1 - 1e-4))
+    else:
+        n = np.broadcast_to(np.asarray(episodes, dtype=np.float64), p.shape)
+        check(bool((n >= 1).all()), f"rate_t_interval: episodes must be >= 1, got {np.asarray(episodes).tolist()}")
+        z = np.log((p * n + 0.5) / (n - p * n + 0.5))
+    half = float(student_t.ppf(0.5 + level / 2.0, p.size - 1)) * float(z.std(ddof=1)) / math.sqrt(p.size)
+    m = float(z.mean())
+    return min(float(expit(m - half)), mean), max(float(expit(m + half)), mean)
+
+
+def wilson_interval(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson's score interval of a binomial proportion ``successes / n`` (inside [0, 1]).
+
+    Examples:
+        >>> lo, hi = wilson_interval(50, 50)
+        >>> round(lo, 3), hi
+        (0.929, 1.0)
+    """
+    from scipy.stats import norm
+
+    check(isinstance(n, (int, np.integer)) and n >= 1, f"wilson_interval: n={n!r} must be an int >= 1")
+    check(0 <= successes <= n, f"wilson_interval: successes={successes!r} must lie in [0, n={n}]")
+    z = float(norm.ppf(0.5 + level / 2.0))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    if successes == 0:
+        lo = 0.0
+    if successes == n:
+        hi = 1.0
+    return lo, hi

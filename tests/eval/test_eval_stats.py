@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from prism_rl.eval.stats import bootstrap_ci, interval, paired_interval, t_interval
+from prism_rl.eval.stats import bootstrap_ci, interval, paired_interval, rate_t_interval, t_interval, wilson_interval
 
 
 def _rate(values):
@@ -64,8 +64,39 @@ def test_t_interval_known_value():
     # mean 0.85, sd 0.05, t_{0.975, 2} = 4.302653
     assert lo == pytest.approx(0.85 - 4.302653 * 0.05 / math.sqrt(3), abs=1e-6)
     assert hi == pytest.approx(0.85 + 4.302653 * 0.05 / math.sqrt(3), abs=1e-6)
-    ci = interval([[_rate([1, 1, 0, 0])], [_rate([1, 1, 1, 0])], [_rate([1, 1, 1, 1])]], method="t")
-    assert ci.method == "t" and ci.estimate == pytest.approx(0.75)
+    # a mean that is not a rate (terms outside [0, 1]) keeps the plain t interval
+    ci = interval([[_rate([2.0, 3.0])], [_rate([2.5, 3.5])], [_rate([3.0, 4.0])]], method="t")
+    assert ci.method == "t" and (ci.low, ci.high) == pytest.approx(t_interval([2.5, 3.0, 3.5]))
+
+
+def test_rate_intervals_stay_inside_0_1():
+    """Rates near 0 or 1, where the plain t interval runs outside [0, 1], get the logit-scale t interval."""
+    pytest.importorskip("scipy")
+    seeds = [[_rate([1] * 50)], [_rate([1] * 45 + [0] * 5)], [_rate([1] * 43 + [0] * 7)]]
+    ci = interval(seeds, method="t")
+    assert ci.method == "logit_t" and ci.estimate == pytest.approx(0.92)
+    assert t_interval(ci.per_seed)[1] > 1.0
+    assert 0.0 <= ci.low < ci.estimate < ci.high <= 1.0
+    assert (ci.low, ci.high) == pytest.approx(rate_t_interval(ci.per_seed, episodes=50))
+    low = interval([[_rate([0] * 50)], [_rate([1] + [0] * 49)], [_rate([0] * 50)]], method="t")
+    assert t_interval(low.per_seed)[0] < 0.0 and 0.0 <= low.low < low.estimate < low.high <= 1.0
+    same = interval([[_rate([1, 0])], [_rate([0, 1])]], method="t")
+    assert (same.low, same.high) == (0.5, 0.5)
+    # one seed of a binary rate: Wilson's score interval
+    one = interval([[_rate([1] * 50)]], method="t")
+    assert one.method == "wilson" and one.high == 1.0 and one.low == pytest.approx(0.92865, abs=1e-4)
+    # a paired difference of rates keeps the plain t interval (it lives in [-1, 1])
+    diff = interval([[_rate([1, 1]), _rate([0, 1])], [_rate([1, 0]), _rate([0, 0])]], method="t")
+    assert diff.method == "t"
+
+
+def test_wilson_interval_known_values():
+    pytest.importorskip("scipy")
+    lo, hi = wilson_interval(8, 10)
+    assert (lo, hi) == pytest.approx((0.4902, 0.9433), abs=1e-4)
+    assert wilson_interval(0, 20)[0] == 0.0 and wilson_interval(20, 20)[1] == 1.0
+    with pytest.raises(ValueError, match="successes=11 must lie in"):
+        wilson_interval(11, 10)
 
 
 def test_paired_difference_cancels_shared_episode_noise():

@@ -64,7 +64,7 @@ def test_window_rates_average_the_rows_inside_the_window():
     assert window_rates(rows, [300, 400]) is None
 
 
-def test_summary_counts_slow_seeds_and_gives_student_t_and_welch_intervals():
+def test_summary_counts_slow_seeds_and_gives_logit_t_and_welch_intervals():
     def run(final, window):
         return {"final_success_rate": final, "final_collision_human_rate": 0.1, "final_collision_obstacle_rate": 0.0,
                 "final_timeout_rate": 0.0, "window_success_rate": window, "window_timeout_rate": 0.0,
@@ -74,9 +74,15 @@ def test_summary_counts_slow_seeds_and_gives_student_t_and_welch_intervals():
                   "oracle": {0: run(0.9, 0.6), 1: run(0.85, 0.5)}}}
     s = summarise(runs)["c"]
     assert s["height"]["slow_seeds"] == [1] and s["oracle"]["slow_seeds"] == []
-    half = student_t.ppf(0.975, 2) * np.std([0.8, 0.6, 0.7], ddof=1) / np.sqrt(3)
+    from prism_rl.eval.stats import rate_t_interval
+
     assert s["height"]["final_success_rate"]["mean"] == pytest.approx(0.7)
-    assert s["height"]["final_success_rate"]["high"] == pytest.approx(0.7 + half)
+    ci = s["height"]["final_success_rate"]
+    assert (ci["low"], ci["high"]) == pytest.approx(rate_t_interval([0.8, 0.6, 0.7]))
+    # rates near 1 keep their interval inside [0, 1] (the plain t interval of these runs past 1)
+    near = summarise({"c": {"a": {0: run(1.0, 0.9), 1: run(0.9, 0.9), 2: run(0.86, 0.9)}}})["c"]["a"]
+    half = student_t.ppf(0.975, 2) * np.std([1.0, 0.9, 0.86], ddof=1) / np.sqrt(3)
+    assert np.mean([1.0, 0.9, 0.86]) + half > 1.0 and near["final_success_rate"]["high"] <= 1.0
     vs = s["oracle"]["vs_height"]
     assert vs["diff"] == pytest.approx(0.175) and vs["low"] < vs["diff"] < vs["high"]
     assert "vs_height" not in s["height"]
