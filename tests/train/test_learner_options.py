@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import functools
 
 import numpy as np
 import pytest
@@ -17,7 +16,7 @@ from prism_rl.models.height import HeightConfig, HeightEmbedding, variant_in_key
 from prism_rl.train.ppo import PolicyTrainer, ReturnScaler
 from prism_rl.validation import ConfigError
 
-from tests.train.test_policy_training import fake_env_factory, tiny_config, train_and_check
+from tests.train.test_policy_training import fake_env_factory, reads_key, tiny_config, train_and_check
 
 GAMMA = 0.9
 V_NEXT = 10.0  # the critic's value of the state after the timeout
@@ -185,28 +184,13 @@ def test_visibility_variants_train(tmp_path, variant):
 def test_only_visibility_variants_read_sees_robot(tmp_path):
     """Training on an env whose flag is flipped changes the weights only for vis and oracle_vis."""
 
-    def flipped(num_envs, seed, device, env_cfg):
-        env = fake_env_factory(num_envs, seed, device, env_cfg)
-        original = env._observe
-
-        def observe(extra):
-            td = original(extra)
-            td[keys.AGENTS_SEES_ROBOT] = ~td[keys.AGENTS_SEES_ROBOT] & td[keys.AGENTS_VALID]
-            td[keys.AGENTS_SEES_ROBOT][:, 0] = False
-            return td
-
-        env._observe = observe
-        return env
+    def flip(td):
+        td[keys.AGENTS_SEES_ROBOT] = ~td[keys.AGENTS_SEES_ROBOT] & td[keys.AGENTS_VALID]
+        td[keys.AGENTS_SEES_ROBOT][:, 0] = False
+        return td
 
     for variant in ("oracle", "vis", "oracle_vis"):
-        nets = []
-        for i, factory in enumerate((fake_env_factory, flipped)):
-            trainer = PolicyTrainer(tiny_config(variant), tmp_path / f"{variant}{i}", factory)
-            trainer.train()
-            nets.append({k: v.clone() for k, v in trainer.net.state_dict().items()})
-            trainer.close()
-        same = all(torch.equal(nets[0][k], nets[1][k]) for k in nets[0])
-        assert same == (variant == "oracle"), variant
+        assert reads_key(variant, flip, tmp_path) == (variant != "oracle"), variant
 
 
 @pytest.mark.parametrize("variant", ["height", "oracle", "oracle_vis", "vis"])

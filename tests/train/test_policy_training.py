@@ -287,30 +287,34 @@ def test_collected_values_match_recurrent_gae(tmp_path):
         b.close()
 
 
+def reads_key(variant: str, edit, run_dir: Path) -> bool:
+    """Whether one update of ``variant`` on the fake env ends with other weights when every observation
+    is passed through ``edit(td)`` first (the variant reads what ``edit`` changes)."""
+
+    def edited(num_envs, seed, device, env_cfg):
+        env = fake_env_factory(num_envs, seed, device, env_cfg)
+        original = env._observe
+        env._observe = lambda extra: edit(original(extra))
+        return env
+
+    runs = []
+    for i, factory in enumerate((fake_env_factory, edited)):
+        trainer = PolicyTrainer(tiny_config(variant), run_dir / f"{variant}{i}", factory)
+        trainer.train()
+        trainer.close()
+        runs.append(weights(trainer.net))
+    return not all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
+
+
 def test_only_oracle_reads_stiffness(tmp_path):
     """Training on an env whose stiffness is replaced changes the weights only for the oracle."""
 
-    def flipped(num_envs, seed, device, env_cfg):
-        env = fake_env_factory(num_envs, seed, device, env_cfg)
-        original = env._observe
-
-        def observe(extra):
-            td = original(extra)
-            td[keys.AGENTS_STIFFNESS] = 1.0 - td[keys.AGENTS_STIFFNESS]
-            return td
-
-        env._observe = observe
-        return env
+    def flip(td):
+        td[keys.AGENTS_STIFFNESS] = 1.0 - td[keys.AGENTS_STIFFNESS]
+        return td
 
     for variant in ("height", "prism", "oracle"):
-        runs = []
-        for i, factory in enumerate((fake_env_factory, flipped)):
-            trainer = PolicyTrainer(tiny_config(variant), tmp_path / f"{variant}{i}", factory)
-            trainer.train()
-            trainer.close()
-            runs.append(weights(trainer.net))
-        same = all(torch.equal(runs[0][k], runs[1][k]) for k in runs[0])
-        assert same == (variant != "oracle"), variant
+        assert reads_key(variant, flip, tmp_path) == (variant == "oracle"), variant
 
 
 def test_deterministic_given_seed(tmp_path):
