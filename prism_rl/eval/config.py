@@ -186,7 +186,9 @@ class ReportConfig:
         decimals: digits after the point in the tables.
         differences: paired differences ``(a, b)`` reported as ``a - b`` rows, by method label
             (``height``, ``prism``, ``oracle``, ``prism:<ablation>``); a pair with a missing side is skipped.
-        curve_tags: TensorBoard scalar tags drawn as learning curves (one panel each).
+        curve_tags: the logged series drawn as learning curves (one panel each): ``train/<key>`` reads
+            ``<key>`` of the runs' ``metrics.jsonl``, ``eval/<key>`` of their ``eval.jsonl``
+            (:func:`prism_rl.eval.report.curve_source`; the names the trainer logs).
         curve_points: points of the common frame grid the seeds are interpolated onto.
         curve_band: ``minmax`` (band from the lowest to the highest seed) or ``std`` (mean +- 1 sd).
         figure_width, figure_height: inches per panel.
@@ -216,7 +218,9 @@ class ReportConfig:
         c.in_range("decimals", 0, 6)
         c.require(all(isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(p, str) for p in pair)
                       for pair in self.differences), "differences", "must be a list of method-label pairs [a, b]")
-        c.require(all(isinstance(t, str) for t in self.curve_tags), "curve_tags", "must be a list of strings")
+        c.require(all(isinstance(t, str) and t.split("/", 1)[0] in ("train", "eval") and "/" in t
+                      for t in self.curve_tags), "curve_tags",
+                  "must be a list of train/<metrics.jsonl key> or eval/<eval.jsonl key> names")
         c.at_least("curve_points", 2)
         c.one_of("curve_band", ("minmax", "std"))
         c.positive("figure_width", "figure_height")

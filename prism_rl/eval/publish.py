@@ -10,8 +10,7 @@ writes to ``--out``:
 - ``eval/<job>/records.csv`` and ``summary.json``: every evaluation job's episode records, so
   ``prism-report <out>/eval --out <out> --no-curves`` rebuilds the tables without retraining or
   re-evaluating;
-- ``table2.{md,csv,tex}``, ``per_seed.csv`` and ``learning_curves.png`` (from the runs' TensorBoard
-  logs) via :func:`prism_rl.eval.report.write_report`;
+- ``table2.{md,csv,tex}``, ``per_seed.csv`` and ``learning_curves.png`` (from the runs' ``metrics.jsonl``) via :func:`prism_rl.eval.report.write_report`;
 - ``checkpoints/<run name>.pt``: each run's ``final.pt`` without optimiser, scheduler and RNG state
   (what evaluation needs, a third of the size; :func:`prism_rl.train.checkpoint.load_policy_checkpoint` reads
   it) and ``checkpoints/encoder.pt``, the frozen phase-1 encoder of the ``prism`` runs

@@ -15,9 +15,10 @@ Output (default ``<sweep dir>/report``):
   training seeds with a CI, :mod:`prism_rl.eval.stats`) and one per paired difference
   (:attr:`~prism_rl.eval.config.ReportConfig.differences`, e.g. PRISM - HEIGHT on the same episodes);
 - ``per_seed.csv``: the plain metrics of every evaluation job (one training seed, one setting);
-- ``learning_curves.png``: TensorBoard scalars (success and collision rate) vs frames, mean over
-  seeds with a band, per policy variant, from the training runs of the evaluated checkpoints
-  (or the run directories passed with ``--runs``).
+- ``learning_curves.png``: the training runs' logged rates (success and collision rate, read from
+  each run's ``metrics.jsonl`` / ``eval.jsonl``, whatever its ``logger``) vs frames, mean over seeds
+  with a band, per policy variant, from the training runs of the evaluated checkpoints (or the run
+  directories passed with ``--runs``).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from prism_rl.eval.stats import Interval, interval
 
 __all__ = ["METHOD_LABELS", "METRIC_LABELS", "EmptyJobWarning", "load_sweep", "check_record_rows", "table2_rows",
            "write_report",
-           "learning_curves", "find_training_runs", "main"]
+           "learning_curves", "find_training_runs", "curve_source", "main"]
 
 
 class EmptyJobWarning(UserWarning):
@@ -381,20 +382,21 @@ def _latex(rows, caption: str, cfg: ReportConfig) -> str:
 # ======================================================================= learning curves
 def find_training_runs(summaries: Sequence[Mapping], extra: Sequence[str | Path] = ()) -> list[Path]:
     """Training run directories: those of the evaluated checkpoints (``<run>/checkpoints/*.pt``) and
-    ``extra`` (run directories, or parents searched for ``config.json`` + ``tb/``)."""
+    ``extra`` (run directories, or parents searched for ``config.json`` + ``metrics.jsonl``)."""
     runs: list[Path] = []
     for s in summaries:
         ckpt = (s.get("policy_info") or {}).get("checkpoint")
         if ckpt:
             run = Path(ckpt).resolve().parent.parent
-            if (run / "tb").is_dir():
+            if (run / "metrics.jsonl").is_file():
                 runs.append(run)
     for e in extra:
         e = Path(e)
-        if (e / "tb").is_dir():
+        if (e / "metrics.jsonl").is_file():
             runs.append(e.resolve())
         else:
-            runs += [p.parent.resolve() for p in sorted(e.rglob("tb")) if p.is_dir() and (p.parent / "config.json").is_file()]
+            runs += [p.parent.resolve() for p in sorted(e.rglob("metrics.jsonl"))
+                     if p.is_file() and (p.parent / "config.json").is_file()]
     unique = []
     for r in runs:
         if r not in unique:
@@ -411,18 +413,39 @@ def _run_meta(run: Path) -> tuple[str, int]:
     return run.name, -1
 
 
+def curve_source(tag: str) -> tuple[str, str]:
+    """Where a curve tag is read: ``train/<key>`` is ``<key>`` of ``metrics.jsonl`` (one row per
+    update), ``eval/<key>`` (or ``eval/<setting>/<key>``) is ``<key>`` of ``eval.jsonl`` (the periodic
+    held-out evaluations); the names are those the trainer logs.
+
+    Examples:
+        >>> curve_source("train/episode/success_rate"), curve_source("eval/success_rate")
+        (('metrics.jsonl', 'episode/success_rate'), ('eval.jsonl', 'success_rate'))
+    """
+    head, _, rest = tag.partition("/")
+    if head == "train" and rest:
+        return "metrics.jsonl", rest
+    if head == "eval" and rest:
+        return "eval.jsonl", rest.rsplit("/", 1)[-1]
+    raise ValueError(f"curve tag {tag!r} unknown; allowed: train/<metrics.jsonl key>, eval/<eval.jsonl key>")
+
+
 def _scalars(run: Path, tags: Sequence[str]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    """The ``(frames, values)`` of each tag in the run's ``metrics.jsonl`` / ``eval.jsonl`` (a torn
+    last line is dropped with a warning)."""
+    from prism_rl.io import read_jsonl
 
     out: dict[str, list[tuple[int, float]]] = defaultdict(list)
-    dirs = sorted({p.parent for p in (run / "tb").rglob("events.out.tfevents*")})
-    for d in dirs:
-        acc = EventAccumulator(str(d), size_guidance={"scalars": 0})
-        acc.Reload()
-        available = set(acc.Tags().get("scalars", []))
-        for tag in tags:
-            if tag in available:
-                out[tag] += [(e.step, e.value) for e in acc.Scalars(tag)]
+    rows: dict[str, list] = {}
+    for tag in tags:
+        name, key = curve_source(tag)
+        if name not in rows:
+            path = run / name
+            rows[name] = [r for r in read_jsonl(path) if isinstance(r, dict)] if path.is_file() else []
+        for r in rows[name]:
+            value = r.get(key)
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and "frames" in r and math.isfinite(value):
+                out[tag].append((int(r["frames"]), float(value)))
     result = {}
     for tag, pts in out.items():
         pts.sort()
@@ -454,7 +477,8 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
             if steps.size:
                 data[tag][variant].append((steps, values))
     if not data:
-        raise ValueError(f"none of the runs {[str(r) for r in runs]} holds the TensorBoard tags {cfg.curve_tags}")
+        raise ValueError(f"none of the runs {[str(r) for r in runs]} logged {cfg.curve_tags} "
+                         "(metrics.jsonl / eval.jsonl)")
     tags = [t for t in cfg.curve_tags if t in data]
     fig = Figure(figsize=(cfg.figure_width * len(tags), cfg.figure_height), dpi=cfg.dpi)
     FigureCanvasAgg(fig)
@@ -496,8 +520,8 @@ def learning_curves(runs: Sequence[Path], path: str | Path, config: ReportConfig
 # ================================================================================ report
 def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, config: ReportConfig | None = None,
                  run_dirs: Sequence[str | Path] = (), curves: bool = True, regime: str | None = None) -> dict[str, Path]:
-    """Write Table 2 (``table2.md``, ``table2.csv``, ``table2.tex``), ``per_seed.csv`` and, when training runs with
-    TensorBoard logs are found, ``learning_curves.png``. Returns the written paths by name.
+    """Write Table 2 (``table2.md``, ``table2.csv``, ``table2.tex``), ``per_seed.csv`` and, when training runs
+    (their ``metrics.jsonl``) are found, ``learning_curves.png``. Returns the written paths by name.
 
     The caption names the sweep's regime; ``regime`` (``--regime``) requires the jobs to have run in it."""
     cfg = config or ReportConfig()
@@ -521,7 +545,7 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
     if curves:
         runs = find_training_runs(summaries, run_dirs)
         if not runs:
-            print("[prism-report] learning curves skipped: no training run with TensorBoard logs found "
+            print("[prism-report] learning curves skipped: no training run (config.json + metrics.jsonl) found "
                   "(pass --runs <run dirs>)")
         else:
             try:

@@ -97,33 +97,36 @@ def test_empty_sweep(tmp_path):
         load_sweep(tmp_path)
 
 
-def test_learning_curves_from_tensorboard(sweep, tmp_path):
+def test_learning_curves_from_the_runs_jsonl_logs(sweep, tmp_path):
+    """Curves come from metrics.jsonl / eval.jsonl, so a run with logger=none has them too."""
     pytest.importorskip("matplotlib")
-    from torch.utils.tensorboard import SummaryWriter
-
     from prism_rl.eval.report import learning_curves
 
     runs = []
     for variant, level in (("height", 0.4), ("prism", 0.6)):
         for seed in (0, 1):
             run = tmp_path / "runs" / f"{variant}_train_seed{seed}"
-            (run / "tb" / run.name).mkdir(parents=True)
-            (run / "config.json").write_text(json.dumps({"seed": seed, "policy": {"variant": variant}}))
-            w = SummaryWriter(log_dir=str(run / "tb" / run.name))
-            for step in range(0, 1100, 100):
-                w.add_scalar("train/episode/success_rate", level * step / 1000 + 0.1 * seed, step)
-                w.add_scalar("train/episode/collision_rate", 1 - level, step)
-            w.close()
+            run.mkdir(parents=True)
+            (run / "config.json").write_text(json.dumps({"seed": seed, "logger": "none", "policy": {"variant": variant}}))
+            rows = [{"frames": step, "updates": step // 100, "episode/success_rate": level * step / 1000 + 0.1 * seed,
+                     "episode/collision_rate": 1 - level} for step in range(0, 1100, 100)]
+            (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+            (run / "eval.jsonl").write_text("".join(json.dumps({"frames": f, "success_rate": level}) + "\n"
+                                                    for f in (500, 1000)))
             runs.append(run)
-    drawn = learning_curves(runs, tmp_path / "curves.png", ReportConfig())
+    cfg = ReportConfig(curve_tags=["train/episode/success_rate", "train/episode/collision_rate", "eval/success_rate"])
+    drawn = learning_curves(runs, tmp_path / "curves.png", cfg)
     assert drawn["train/episode/success_rate"]["prism"]["seeds"] == 2
     assert drawn["train/episode/success_rate"]["prism"]["frames"] == 1000
     assert drawn["train/episode/success_rate"]["prism"]["final_mean"] == pytest.approx(0.65)
     assert drawn["train/episode/collision_rate"]["height"]["final_mean"] == pytest.approx(0.6)
+    assert drawn["eval/success_rate"]["height"]["final_mean"] == pytest.approx(0.4)
     assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     out = write_report(sweep, tmp_path / "rep", config=ReportConfig(ci=CIConfig(bootstrap=100)),
                        run_dirs=[tmp_path / "runs"])
     assert out["curves"].is_file()
+    with pytest.raises(ValueError, match="curve_tags"):
+        ReportConfig(curve_tags=["episode/success_rate"]).validate()
 
 
 def _corrupt(sweep, edit):
