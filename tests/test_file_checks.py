@@ -11,24 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from tests.test_bad_inputs import _refused
+
 REPO = Path(__file__).resolve().parents[1]
 PUBLISHED = REPO / "docs" / "results" / "checkpoints"
-
-
-def _refused(main, argv, tmp_path, capsys) -> str:
-    """Run a command in-process; it must exit with status 2 in the pre-flight and write nothing."""
-    import hydra
-
-    def never(*args, **kwargs):
-        pytest.fail(f"{argv}: the pre-flight let it through; Hydra would start the job")
-
-    before = sorted(tmp_path.rglob("*"))
-    with pytest.MonkeyPatch.context() as mp, pytest.raises(SystemExit) as exit_info:
-        mp.setattr(hydra, "main", never)
-        main(argv)
-    assert exit_info.value.code == 2
-    assert sorted(tmp_path.rglob("*")) == before, "a refused command wrote files"
-    return capsys.readouterr().err
 
 
 needs_published = pytest.mark.skipif(not (PUBLISHED / "height_seed0.pt").is_file(),
