@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from prism_rl.loggers import LOGGERS
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, check_name, from_mapping
 from prism_rl.models.height import VARIANTS
 
@@ -256,7 +257,13 @@ class EvaluateConfig:
             and ``seed``, matching ``prism-train``'s run names).
         render: write videos of the first ``render_options.episodes`` evaluation episodes.
         goal_policy, ablation_options, render_options: see their classes.
-        tensorboard: write the summary (and videos) to ``<job dir>/tb``.
+        tensorboard: write the summary (and videos) to ``<job dir>/tb`` (what ``logger: null`` reads).
+        logger: ``tensorboard`` (``<job dir>/tb``), ``csv`` (``<job dir>/csv``) or ``none``, through
+            TorchRL's ``get_logger`` (:mod:`prism_rl.loggers`); null (default): ``tensorboard`` when
+            ``tensorboard`` is true, else ``none``. It gets the summary as ``eval/<setting>/<metric>``
+            (the names ``prism-train``'s held-out evaluations use), the job's config as hyperparameters
+            with ``hparams/success``, ``hparams/collision``, ``hparams/timeout`` in the same run, and
+            the videos.
         num_threads: ``torch.set_num_threads`` for the job (null: torch's default). Default 1: the
             policy is small, and on a busy machine OpenMP threads waiting for each other cost far
             more than they save (measured on the 2-core dev machine at load ~6.7: HEIGHT forward
@@ -281,6 +288,7 @@ class EvaluateConfig:
     ablation_options: AblationConfig = field(default_factory=AblationConfig)
     render_options: RenderConfig = field(default_factory=RenderConfig)
     tensorboard: bool = True
+    logger: str | None = None
     num_threads: int | None = 1
     overwrite: bool = False
 
@@ -323,6 +331,8 @@ class EvaluateConfig:
         c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
                   "unknown; allowed: cpu, cuda, cuda:<index>")
         c.require(self.num_threads is None or self.num_threads >= 1, "num_threads", "must be null or an integer >= 1")
+        c.require(self.logger is None or self.logger in LOGGERS, "logger",
+                  f"unknown; allowed: null, {', '.join(LOGGERS)}")
         if c.require("setting" in self.env, "env", "must be a mapping with a 'setting' entry"):
             try:
                 env_config(self.env, "env.")
@@ -346,6 +356,13 @@ class EvaluateConfig:
             c.require(Path(self.encoder_checkpoint).is_file(), "encoder_checkpoint", ": no such file")
         c.done()
         return self
+
+    @property
+    def logger_kind(self) -> str:
+        """The logger the job writes: ``logger``, or from ``tensorboard`` when it is null."""
+        if self.logger is not None:
+            return self.logger
+        return "tensorboard" if self.tensorboard else "none"
 
     @property
     def method(self) -> str:

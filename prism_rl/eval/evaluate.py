@@ -2,8 +2,10 @@
 
 ``<out_dir>/records.csv`` (one row per episode, :data:`~prism_rl.eval.episodes.RECORD_FIELDS`),
 ``summary.json`` (Table 2 metrics, the resolved config, provenance, wall time, and ``job``: what
-identifies the job, see :func:`job_identity`), ``tb/`` (TensorBoard: the summary as scalars, videos)
-and ``videos/episode_<k>.gif`` when rendering.
+identifies the job, see :func:`job_identity`), the logger's folder (``tb/`` for TensorBoard,
+``csv/`` for CSV, :mod:`prism_rl.loggers`: the summary as ``eval/<setting>/<metric>`` scalars, the
+config as hyperparameters with the ``hparams/*`` metrics, videos) and ``videos/episode_<k>.gif`` when
+rendering.
 
 One process at a time writes a job directory: :func:`evaluate` holds its lock
 (:class:`prism_rl.runlock.RunLock`, ``<out_dir>/.lock``) and a second ``prism-eval`` of the same
@@ -33,7 +35,7 @@ from prism_rl.runlock import RunLock, check_unlocked
 __all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir", "check_checkpoint"]
 
 #: the files of a job (replaced together)
-JOB_FILES = ("records.csv", "summary.json", "tb", "videos")
+JOB_FILES = ("records.csv", "summary.json", "tb", "csv", "videos")
 
 
 def job_identity(cfg: EvaluateConfig) -> dict[str, Any]:
@@ -188,21 +190,27 @@ def _evaluate(cfg: EvaluateConfig, out_dir: Path, bundle: PolicyBundle | None, p
         **meta, "regime": sim_config.regime, "metrics": summary, "num_envs": num_envs, "episodes": cfg.episodes,
         "run_seconds": run_seconds, "policy_info": bundle.info, "config": cfg.to_dict(), "job": identity,
     }
-    writer = None
+    logger = None
     try:
-        if cfg.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
+        from prism_rl.hparams import flatten_hparams
+        from prism_rl.loggers import eval_scalars, log_hparam_metrics, log_hparams, make_logger
 
-            writer = SummaryWriter(log_dir=str(out_dir / "tb"))
-            for name, value in summary.items():
-                if value == value:  # skip NaN
-                    writer.add_scalar(f"eval/{sim_config.setting}/{name}", value, bundle.info.get("frames", 0))
+        logger = make_logger(cfg.logger_kind, out_dir, None)
+        step = int(bundle.info.get("frames", 0))
+        if logger is not None:
+            job = {"method": cfg.method, "setting": sim_config.setting, "regime": sim_config.regime,
+                   "train_frames": step, **flatten_hparams({k: v for k, v in cfg.to_dict().items()
+                                                            if k not in ("render_options", "checkpoint_template")})}
+            log_hparams(logger, job)
+            for tag, value in eval_scalars(sim_config.setting, summary).items():
+                logger.log_scalar(tag, value, step=step)
+            log_hparam_metrics(logger, summary, step)
         if cfg.render:
-            result["videos"] = _render(cfg, bundle, scenarios, out_dir, writer, label)
+            result["videos"] = _render(cfg, bundle, scenarios, out_dir, logger, label)
     finally:
-        if writer is not None:
-            writer.flush()
-            writer.close()
+        from prism_rl.loggers import close_logger
+
+        close_logger(logger)
     result["wall_seconds"] = time.perf_counter() - t0
     write_json(out_dir / "summary.json", result)
     if progress:
@@ -212,9 +220,9 @@ def _evaluate(cfg: EvaluateConfig, out_dir: Path, bundle: PolicyBundle | None, p
     return result
 
 
-def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, writer,
+def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, logger,
             label: str | None) -> list[dict[str, Any]]:
-    from prism_rl.eval.render import add_gif_to_tensorboard, render_episode, write_gif
+    from prism_rl.eval.render import log_episode_video, render_episode, write_gif
 
     videos = []
     for k in range(min(cfg.render_options.episodes, len(scenarios))):
@@ -232,9 +240,9 @@ def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path,
         if cfg.render_options.gif:
             path = write_gif(out_dir / "videos" / f"episode_{k}.gif", episode, cfg.render_options.playback_speed)
             entry["gif"] = str(path)
-        if writer is not None and cfg.render_options.tensorboard:
-            add_gif_to_tensorboard(writer, f"video/{cfg.method}/episode_{k}", episode,
-                                   bundle.info.get("frames", 0), cfg.render_options.playback_speed)
+        if logger is not None and cfg.render_options.tensorboard:
+            log_episode_video(logger, f"video/{cfg.method}/episode_{k}", episode,
+                              int(bundle.info.get("frames", 0)), cfg.render_options.playback_speed)
         videos.append(entry)
     return videos
 

@@ -26,7 +26,8 @@ from prism_rl.eval.config import RenderConfig
 from prism_rl.io import atomic_write_bytes
 from prism_rl.sim.world import stiffness_colour
 
-__all__ = ["OUTCOME_STYLE", "RenderedEpisode", "render_episode", "gif_bytes", "write_gif", "add_gif_to_tensorboard"]
+__all__ = ["OUTCOME_STYLE", "RenderedEpisode", "render_episode", "gif_bytes", "write_gif", "add_gif_to_tensorboard",
+           "log_episode_video"]
 
 #: What the final frame says for each outcome, and the colour of its box.
 OUTCOME_STYLE = {
@@ -264,4 +265,13 @@ def add_gif_to_tensorboard(writer, tag: str, episode: RenderedEpisode, step: int
     data = _episode_gif(episode, playback_speed)
     _, h, w, c = episode.frames.shape
     image = Summary.Image(height=h, width=w, colorspace=c, encoded_image_string=data)
-    writer._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
+    writer.file_writer.add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
+
+
+def log_episode_video(logger, tag: str, episode: RenderedEpisode, step: int = 0, playback_speed: float = 1.0) -> None:
+    """Record ``episode`` into a TorchRL logger (:func:`prism_rl.loggers.log_video`: TensorBoard gets
+    the animated GIF, the CSV logger the frames); None: nothing."""
+    from prism_rl.loggers import log_video
+
+    if logger is not None:
+        log_video(logger, tag, episode.frames, step, gif=_episode_gif(episode, playback_speed))

@@ -18,6 +18,7 @@ from typing import Any
 import torch
 
 from prism_rl import config_dir, register_resolvers
+from prism_rl.loggers import LOGGERS
 from prism_rl.models.height import HeightConfig, min_lidar_rays
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
 
@@ -26,7 +27,6 @@ __all__ = ["PPOConfig", "EvalConfig", "EncoderRef", "TrainConfig", "compose_conf
 
 LR_SCHEDULES = ("linear", "constant")
 LOSS_CRITIC_TYPES = ("l2", "l1", "smooth_l1")
-LOGGERS = ("tensorboard", "none")
 VALUE_ESTIMATES = ("collected", "recompute")
 #: ``ppo.time_limit``: how a timeout (a truncated episode) enters the value targets
 TIME_LIMITS = ("bootstrap", "terminal")
@@ -189,7 +189,9 @@ class TrainConfig:
         log_every: updates between logged scalars.
         episode_window: recent finished episodes over which rates are computed.
         progress: show a tqdm progress bar.
-        logger: ``tensorboard`` or ``none``.
+        logger: ``tensorboard`` (default, ``tb/``), ``csv`` (``csv/``) or ``none``, through TorchRL's
+            ``get_logger`` (:mod:`prism_rl.loggers`); ``metrics.jsonl`` and ``eval.jsonl`` are written
+            whatever the logger.
         torch_threads: ``torch.set_num_threads`` for this process (0: leave torch's default). 1 is
             fastest on a small shared CPU: the simulator runs in the same process between network
             calls, and two OpenMP threads spin-wait on each other whenever a core is taken.

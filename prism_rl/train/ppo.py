@@ -29,13 +29,17 @@ I/O: :mod:`prism_rl.train.checkpoint`; benchmarks: :mod:`prism_rl.train.bench`.
 
 Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt`` (every
 ``checkpoint_every`` updates and at the end, written atomically) and ``checkpoints/final.pt``,
-``metrics.jsonl`` (one line per update), ``eval.jsonl`` (periodic evaluation), ``tb/`` (TensorBoard).
+``metrics.jsonl`` (one line per update), ``eval.jsonl`` (periodic evaluation), and the ``logger``'s
+folder: ``tb/<run_name>`` (TensorBoard) or ``csv/<run_name>`` (:mod:`prism_rl.loggers`). The logger
+gets the hyperparameters with the final held-out success, collision and timeout rates
+(``hparams/*``, TensorBoard's HParams tab) in the same run, and each held-out evaluation as
+``eval/<setting>/<metric>``, the names ``prism-eval`` logs.
 
 Resume restores model, optimiser, scheduler, counters, RNG states and the recent-episode window; the
 environments start fresh episodes from a seed derived from ``(seed, updates)`` (in-flight episodes
-of the killed run are lost, their frames are not counted twice), and TensorBoard events written
-after the checkpoint are purged (the checkpoint's own step is kept) so the curves continue in the
-same run. :func:`resume_point` says what ``resume`` finds (and refuses another config); nothing is
+of the killed run are lost, their frames are not counted twice), and the logger's points written
+after the checkpoint are replaced (TensorBoard events purged, CSV rows dropped; the checkpoint's own
+step is kept) so the curves continue in the same run. :func:`resume_point` says what ``resume`` finds (and refuses another config); nothing is
 written to the run directory before the checkpoint, the encoder, the envs and the network are all built.
 A resume is therefore exact in counters, schedules and logs, not in weights (the frames after it differ).
 
@@ -64,6 +68,7 @@ import torch
 from prism_rl import keys
 from prism_rl.hparams import flatten_hparams
 from prism_rl.io import atomic_write_text, read_jsonl, remove_stale_temps
+from prism_rl.loggers import close_logger, eval_scalars, log_hparam_metrics, log_hparams, make_logger
 from prism_rl.models.height import HeightActorCritic
 from prism_rl.train.checkpoint import (
     POLICY_FORMAT,
@@ -90,7 +95,7 @@ __all__ = ["PolicyTrainer", "ReturnScaler", "train", "main", "check_run_dir"]
 
 #: what a run writes besides its checkpoints (a directory holding these but no checkpoint is a run
 #: that stopped before its first checkpoint)
-RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb")
+RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb", "csv")
 
 
 def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
@@ -418,22 +423,11 @@ class PolicyTrainer:
             if path.exists():  # a torn last line (a kill during the append) is dropped with a warning
                 kept = [row for row in read_jsonl(path) if isinstance(row, dict) and row.get("frames", 0) <= self.frames]
                 atomic_write_text(path, "".join(json.dumps(row) + "\n" for row in kept))
-        if self.cfg.logger == "tensorboard":
-            from torch.utils.tensorboard import SummaryWriter
-            from torchrl.record.loggers import TensorboardLogger
-
-            # purge what the killed run logged after its checkpoint; keep the checkpoint's own step
-            purge = self.frames + 1 if self.updates > 0 else None
-
-            class _Logger(TensorboardLogger):
-                """torchrl's TensorboardLogger whose writer purges events after the resume step."""
-
-                def _create_experiment(self):
-                    return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=purge)
-
-            self.logger = _Logger(exp_name=self.cfg.run_name, log_dir=str(self.run_dir / "tb"))
-            if self.updates == 0:
-                self.logger.log_hparams(flatten_hparams(self.cfg.to_dict()))
+        # what the killed run logged after its checkpoint is replaced; the checkpoint's own step is kept
+        self.logger = make_logger(self.cfg.logger, self.run_dir, self.cfg.run_name,
+                                  resume_step=self.frames if self.updates > 0 else None)
+        if self.updates == 0:
+            log_hparams(self.logger, flatten_hparams(self.cfg.to_dict()))
 
     def _log(self, metrics: Mapping[str, float], prefix: str = "") -> None:
         if self.logger is not None:
@@ -607,6 +601,8 @@ class PolicyTrainer:
                 if cfg.eval.every and (self.updates % cfg.eval.every == 0 or done):
                     ev = self.evaluate()
                     last_metrics.update({f"eval/{k}": v for k, v in ev.items()})
+                    if done:  # the HParams tab's columns: the final held-out evaluation
+                        log_hparam_metrics(self.logger, ev, self.frames)
                 if self.updates % cfg.checkpoint_every == 0 and not done:
                     self.save()
                 if done:
@@ -628,7 +624,8 @@ class PolicyTrainer:
             self.scheduler.step()
 
     def evaluate(self) -> dict[str, float]:
-        """Deterministic episodes on the held-out eval seeds; logged under ``eval/``."""
+        """Deterministic episodes on the held-out eval seeds; logged as ``eval/<setting>/<metric>``
+        (:func:`prism_rl.loggers.eval_tag`, the names ``prism-eval`` logs)."""
         if self.eval_env is None:
             self.eval_env = build_env(self.cfg, self.cfg.eval.episodes, self.cfg.eval.seed, self.net,
                                       self.encoder, self.env_factory)
@@ -636,7 +633,7 @@ class PolicyTrainer:
         out = evaluate_policy(self.eval_env, self.net.actor, self.cfg.eval.episodes, self.cfg.eval.max_steps,
                               seed=self.cfg.eval.seed)
         self.net.train()
-        self._log({f"eval/{k}": v for k, v in out.items()})
+        self._log(eval_scalars(str(self.cfg.env.get("setting", "train")), out))
         self._append("eval.jsonl", {"frames": self.frames, "updates": self.updates, **out})
         return out
 
@@ -647,9 +644,7 @@ class PolicyTrainer:
         for env in (self.env, self.eval_env):
             if env is not None and not env.is_closed:
                 env.close()
-        if self.logger is not None:
-            self.logger.experiment.flush()
-            self.logger.experiment.close()
+        close_logger(self.logger)
         if self._failed and not (self.ckpt_dir / "last.pt").exists():
             self._remove_run_files()
         self.lock.release()

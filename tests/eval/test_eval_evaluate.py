@@ -51,6 +51,25 @@ def test_checkpoint_evaluation_writes_records_and_summary(checkpoints, tmp_path)
     assert summary["policy_info"]["frames"] == 16 and summary["policy_info"]["checkpoint"] == str(checkpoints["height"])
     assert out["metrics"] == pytest.approx(summary["metrics"], nan_ok=True)
     assert list((tmp_path / "tb").glob("events.out.tfevents*"))
+    # the job's config as hyperparameters, with its summary as the HParams metrics, in the job's run
+    from tests.train.test_policy_training import read_hparams
+
+    hparams, metrics = read_hparams(tmp_path / "tb")
+    assert hparams["method"] == "height" and hparams["setting"] == "less_crowded" and hparams["train_frames"] == 16
+    m = summary["metrics"]
+    assert metrics == pytest.approx({"hparams/success": m["success"], "hparams/collision": m["collision"],
+                                     "hparams/timeout": m["timeout"]})
+
+
+def test_csv_logger_gets_the_summary_under_the_trainers_names(checkpoints, tmp_path):
+    evaluate(_cfg(variant="height", checkpoint=str(checkpoints["height"]), logger="csv"), tmp_path)
+    scalars = tmp_path / "csv" / "scalars"
+    summary = json.loads((tmp_path / "summary.json").read_text())["metrics"]
+    row = (scalars / "eval" / "less_crowded" / "success.csv").read_text().split()
+    assert row == [f"16,{float(summary['success'])}"]
+    assert (scalars / "hparams" / "success.csv").is_file() and not (tmp_path / "tb").exists()
+    with pytest.raises(ValueError, match="logger='wandb' unknown; allowed: null, tensorboard, csv, none"):
+        _cfg(logger="wandb")
 
 
 def test_prism_checkpoint_with_ablations_plays_the_same_episodes(checkpoints, tmp_path):

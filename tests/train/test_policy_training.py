@@ -477,12 +477,69 @@ def test_tensorboard_metrics(tmp_path):
         "train/episode/collision_obstacle_rate", "train/episode/timeout_rate", "train/episode/collision_rate",
         "train/loss_objective", "train/loss_critic", "train/loss_entropy", "train/entropy", "train/kl_approx",
         "train/clip_fraction", "train/grad_norm", "train/lr", "train/fps",
-        "eval/success_rate", "eval/collision_rate", "eval/timeout_rate", "eval/return",
+        "eval/train/success", "eval/train/collision", "eval/train/timeout", "eval/train/return",
+        "hparams/success", "hparams/collision", "hparams/timeout",
     }
     assert expected <= tags, sorted(expected - tags)
     assert [e.step for e in acc.Scalars("train/lr")] == [64, 128]
     lrs = [e.value for e in acc.Scalars("train/lr")]
     assert lrs[0] == pytest.approx(3e-4) and lrs[1] == pytest.approx(3e-5)  # linear decay to 10 %
+
+
+def read_hparams(run_dir):
+    """The HParams plugin's view of one TensorBoard run folder: (hyperparameters, metric tags)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    acc = EventAccumulator(str(run_dir))
+    acc.Reload()
+    content = {tag: plugin_data_pb2.HParamsPluginData.FromString(data)
+               for tag, data in acc.PluginTagToContent("hparams").items()}
+    start = next(c.session_start_info for c in content.values() if c.HasField("session_start_info"))
+    experiment = next(c.experiment for c in content.values() if c.HasField("experiment"))
+    hparams = {k: getattr(v, v.WhichOneof("kind")) for k, v in start.hparams.items()}
+    metrics = {m.name.tag: acc.Scalars(m.name.tag)[-1].value for m in experiment.metric_infos}
+    return hparams, metrics
+
+
+def test_hparams_with_the_final_held_out_metrics_in_the_same_run(tmp_path):
+    """The HParams tab lists the run itself (no timestamped sub-run) with its final held-out rates."""
+    cfg = tiny_config("height", total_frames=128, logger="tensorboard", run_name="hp", eval={"every": 2})
+    train(cfg, tmp_path, env_factory=fake_env_factory)
+    assert [p.name for p in (tmp_path / "tb").iterdir()] == ["hp"]
+    assert not [p for p in (tmp_path / "tb" / "hp").iterdir() if p.is_dir()]
+    hparams, metrics = read_hparams(tmp_path / "tb" / "hp")
+    assert hparams["policy.variant"] == "height" and hparams["ppo.lr"] == pytest.approx(3e-4)
+    final = json.loads((tmp_path / "eval.jsonl").read_text().splitlines()[-1])
+    assert metrics == pytest.approx({"hparams/success": final["success_rate"],
+                                     "hparams/collision": final["collision_rate"],
+                                     "hparams/timeout": final["timeout_rate"]})
+
+
+def test_csv_logged_run_and_its_resume(tmp_path):
+    """logger=csv: TorchRL's CSV logger under csv/<run_name>; a resume replaces the rows after its checkpoint."""
+    def cfg(frames, resume=False):
+        return tiny_config("height", total_frames=frames, logger="csv", run_name="c", eval={"every": 2},
+                           checkpoint_every=2, resume=resume)
+
+    train(cfg(128), tmp_path, env_factory=fake_env_factory)
+    scalars = tmp_path / "csv" / "c" / "scalars"
+    assert not (tmp_path / "tb").exists()
+
+    def steps(tag):
+        return [int(line.split(",")[0]) for line in (scalars / f"{tag}.csv").read_text().splitlines()]
+
+    assert steps("train/lr") == [64, 128] and steps("eval/train/success") == [128]
+    assert steps("hparams/success") == [128]
+    assert "policy.variant: height" in (tmp_path / "csv" / "c" / "texts" / "hparams0.txt").read_text()
+    # a row logged after the checkpoint (as by a run killed before its next one) is replaced on resume
+    with open(scalars / "train" / "lr.csv", "a") as f:
+        f.write("192,9.0\n")
+    train(cfg(256, resume=True), tmp_path, env_factory=fake_env_factory)
+    assert steps("train/lr") == [64, 128, 192, 256]
+    assert "9.0" not in (scalars / "train" / "lr.csv").read_text()
+    with pytest.raises(ValueError, match="logger='wandb' unknown; allowed: tensorboard, csv, none"):
+        tiny_config(logger="wandb")
 
 
 def test_bad_config_fails_before_work(tmp_path):
