@@ -168,11 +168,24 @@ def log_hparam_metrics(logger, metrics: Mapping[str, Any], step: int) -> dict[st
     return values
 
 
-def log_video(logger, tag: str, frames, step: int, *, gif: bytes | None = None) -> None:
+def _gif(frames, fps: float) -> bytes:
+    import io
+
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames]
+    buf = io.BytesIO()
+    images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
+                   duration=max(int(round(1000 / fps)), 20), loop=0)
+    return buf.getvalue()
+
+
+def log_video(logger, tag: str, frames, step: int, *, gif: bytes | None = None, fps: float = 10.0) -> None:
     """One video into the run's logger: ``frames`` ``[T, H, W, 3]`` uint8. TensorBoard: an animated
-    image summary of ``gif`` (the encoded GIF; TensorBoard's image dashboard plays it, no video
-    encoder needed); another TorchRL logger: :meth:`~torchrl.record.loggers.Logger.log_video`
-    (CSV: ``videos/<tag>_<step>.pt``, or ``.mp4`` with torchcodec installed)."""
+    image summary of ``gif`` (the encoded GIF, or ``frames`` at ``fps`` encoded here; TensorBoard's
+    image dashboard plays it, no video encoder needed); another TorchRL logger:
+    :meth:`~torchrl.record.loggers.Logger.log_video` (CSV: ``videos/<tag>_<step>.pt``, or ``.mp4``
+    with torchcodec installed)."""
     if logger is None:
         return
     import numpy as np
@@ -180,7 +193,10 @@ def log_video(logger, tag: str, frames, step: int, *, gif: bytes | None = None) 
     from torchrl.record.loggers import TensorboardLogger
 
     frames = np.asarray(frames)
-    if isinstance(logger, TensorboardLogger) and gif is not None:
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"frames must be [T, H, W, 3] uint8, got {list(frames.shape)} {frames.dtype}")
+    if isinstance(logger, TensorboardLogger):
+        gif = gif if gif is not None else _gif(frames, fps)
         from tensorboard.compat.proto.summary_pb2 import Summary
 
         _, h, w, c = frames.shape

@@ -127,21 +127,29 @@ class EvalConfig:
         seed: scenario seed of the eval envs, disjoint from the training ``seed``; the same episodes
             are replayed at every evaluation.
         max_steps: safety cap on steps per evaluation (the env's own time limit ends episodes first).
+        video_every: every this many held-out evaluations (the ``video_every``-th, ``2 * video_every``-th,
+            ...), record the first evaluation episode (env 0's, deterministic actions) into the run's
+            logger as ``video/eval`` (TensorBoard: an animated image; CSV: ``videos/``); 0 (default):
+            never. Needs an env with ``render(env_index, width, height)`` (``CrowdNavEnv``).
+        video_size: width and height of the video's frames (pixels, the PyBullet top-down camera).
     """
 
     every: int = 25
     episodes: int = 32
     seed: int = 1_000_003
     max_steps: int = 600
+    video_every: int = 0
+    video_size: int = 128
 
     def __post_init__(self) -> None:
         self.validate()
 
     def validate(self, prefix: str = "eval.") -> None:
         c = Checker(self, prefix).types()
-        c.nonnegative("every", "seed")
+        c.nonnegative("every", "seed", "video_every")
         c.at_least("episodes", 1)
         c.at_least("max_steps", 1)
+        c.at_least("video_size", 16)
         c.done()
 
 

@@ -632,10 +632,36 @@ class PolicyTrainer:
         self.net.eval()
         out = evaluate_policy(self.eval_env, self.net.actor, self.cfg.eval.episodes, self.cfg.eval.max_steps,
                               seed=self.cfg.eval.seed)
+        ev = self.cfg.eval
+        if (ev.video_every and self.logger is not None and self.updates % ev.every == 0
+                and (self.updates // ev.every) % ev.video_every == 0):
+            self.record_video()
         self.net.train()
         self._log(eval_scalars(str(self.cfg.env.get("setting", "train")), out))
         self._append("eval.jsonl", {"frames": self.frames, "updates": self.updates, **out})
         return out
+
+    def record_video(self) -> bool:
+        """Record the first held-out episode (env 0 of the eval seed, deterministic actions) into the
+        run's logger as ``video/eval`` at the current frame count; False when the env cannot render."""
+        from prism_rl.loggers import log_video
+        from prism_rl.train.rollout import record_episode
+
+        ev = self.cfg.eval
+        env = build_env(self.cfg, 1, ev.seed, self.net, self.encoder, self.env_factory)
+        try:
+            was_training = self.net.training
+            self.net.eval()
+            frames = record_episode(env, self.net.actor, ev.max_steps, ev.video_size, ev.video_size)
+            self.net.train(was_training)
+        finally:
+            env.close()
+        if frames is None:
+            print("[prism-train] eval.video_every: the env has no render(env_index, width, height); no video")
+            return False
+        dt = float(getattr(getattr(env.base_env, "config", None), "dt", 0.1))
+        log_video(self.logger, "video/eval", frames, self.frames, fps=1.0 / dt)
+        return True
 
     def close(self) -> None:
         if self._closed:

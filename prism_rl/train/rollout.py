@@ -20,7 +20,7 @@ from prism_rl.train.checkpoint import load_encoder
 from prism_rl.train.config import EncoderRef, TrainConfig
 
 __all__ = ["EPISODE_RETURN_KEY", "default_env_factory", "load_frozen_encoder", "build_env", "worker_env",
-           "EpisodeWindow", "evaluate_policy"]
+           "EpisodeWindow", "evaluate_policy", "record_episode"]
 
 EPISODE_RETURN_KEY = "episode_reward"
 
@@ -174,3 +174,27 @@ def evaluate_policy(env, actor, episodes: int, max_steps: int, seed: int | None 
     out = window.summary()
     out["episodes"] = float(window.total - start)
     return out
+
+
+@torch.no_grad()
+def record_episode(env, actor, max_steps: int, width: int = 128, height: int = 128) -> np.ndarray | None:
+    """Frames ``[T, H, W, 3]`` uint8 of the first episode of env 0 of ``env`` (deterministic actions):
+    one before every action and the final state. None when the base env cannot render
+    (``render(env_index, width, height)``, as :meth:`prism_rl.envs.CrowdNavEnv.render`)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    base = getattr(env, "base_env", env)
+    render = getattr(base, "render", None)
+    if not callable(render):
+        return None
+    frames = []
+
+    def policy(td):
+        frames.append(render(0, width, height))
+        return actor(td)
+
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.reset()
+        env.rollout(max_steps, policy, tensordict=td, auto_reset=False, break_when_any_done=True)
+    frames.append(render(0, width, height))
+    return np.stack(frames)

@@ -806,3 +806,27 @@ def test_ray_collector_trains_on_a_local_ray_instance(tmp_path):
         train_and_check(cfg, tmp_path, 2, env_factory=None)
     finally:
         ray.shutdown()
+
+
+@pytest.mark.parametrize("logger", ["csv", "tensorboard"])
+def test_training_records_a_video_every_kth_evaluation(tmp_path, logger):
+    """eval.video_every=2: the 2nd and 4th held-out evaluations each record one episode into the logger."""
+    cfg = tiny_config("height", total_frames=256, logger=logger, run_name="v", env={"setting": "train", "time_limit": 1.0},
+                      eval={"every": 1, "episodes": 2, "max_steps": 20, "video_every": 2, "video_size": 32})
+    train(cfg, tmp_path)  # the real CrowdNavEnv: it renders
+    if logger == "csv":
+        videos = sorted(p.name for p in (tmp_path / "csv" / "v" / "videos").rglob("*.pt"))
+        assert videos == ["eval_128.pt", "eval_256.pt"], videos
+        video = torch.load(next((tmp_path / "csv" / "v" / "videos").rglob("eval_128.pt")), weights_only=True)
+        assert video.dtype == torch.uint8 and video.shape[0] == 1 and video.shape[2:] == (3, 32, 32)
+        assert 2 <= video.shape[1] <= 12  # one frame per step of a 1 s episode, and the final state
+    else:
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        acc = EventAccumulator(str(tmp_path / "tb" / "v"), size_guidance={"images": 0})
+        acc.Reload()
+        images = acc.Images("video/eval")
+        assert [e.step for e in images] == [128, 256]
+        assert images[0].encoded_image_string[:6] == b"GIF89a" and images[0].width == 32
+    with pytest.raises(ValueError, match="eval.video_every=-1 must be an integer >= 0"):
+        tiny_config(eval={"video_every": -1})
