@@ -271,8 +271,9 @@ class HeightConfig:
     @property
     def human_feature_dim(self) -> int:
         """``F``: per-human row width for this variant."""
-        extra = {"height": 0, "prism": self.style_proj_dim + 1, "oracle": 1, "oracle_vis": 2, "vis": 1}
-        return self.human_geometry_dim + extra[self.variant]
+        # one value per extra per-agent input (prism: z projected to style_proj_dim values, and alpha)
+        extra = self.style_proj_dim + 1 if self.variant == "prism" else len(_VARIANT_EXTRAS[self.variant])
+        return self.human_geometry_dim + extra
 
     @property
     def robot_feature_dim(self) -> int:
