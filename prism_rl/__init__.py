@@ -65,7 +65,8 @@ def _register_gymnasium() -> None:
     import gymnasium
 
     if "prism_rl/CrowdNav-v0" not in gymnasium.registry:
-        gymnasium.register(id="prism_rl/CrowdNav-v0", entry_point="prism_rl.gym_env:CrowdNavGymEnv")
+        gymnasium.register(id="prism_rl/CrowdNav-v0", entry_point="prism_rl.gym_env:CrowdNavGymEnv",
+                           vector_entry_point="prism_rl.gym_env:CrowdNavVectorEnv")
 
 
 # gymnasium is no core dependency: the id is registered here when gymnasium is already imported

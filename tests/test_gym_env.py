@@ -118,3 +118,49 @@ def test_stable_baselines3_ppo_trains_on_it():
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (2,) and ((0 <= action) & (action < 9)).all()
     vec.close()
+
+
+def _same_info(a, b):
+    """The infos hold the same keys and values (SyncVectorEnv stores numpy bools in object arrays)."""
+    return set(a) == set(b) and all(np.array_equal(np.asarray(a[k]), np.asarray(b[k]).astype(np.asarray(a[k]).dtype))
+                                    for k in a)
+
+
+def test_make_vec_with_the_vector_entry_point_matches_sync_vectorisation():
+    """gymnasium's vector checks: the batched-simulator vector env is a VectorEnv whose spaces batch the
+    single env's, whose outputs lie in them, and which plays exactly the episodes SyncVectorEnv plays over
+    the single env (autoresets included), with seeded resets reproducible."""
+    from gymnasium.utils.env_checker import data_equivalence
+    from gymnasium.vector import AutoresetMode, VectorEnv
+    from gymnasium.vector.utils import batch_space
+
+    n, kw = 3, {"setting": "train", "time_limit": 3.0}
+    vec = gymnasium.make_vec("prism_rl/CrowdNav-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    sync = gymnasium.make_vec("prism_rl/CrowdNav-v0", num_envs=n, vectorization_mode="sync", **kw)
+    try:
+        assert isinstance(vec, VectorEnv) and type(vec).__name__ == "CrowdNavVectorEnv"
+        assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP == sync.metadata["autoreset_mode"]
+        assert vec.single_observation_space == sync.single_observation_space
+        assert vec.observation_space == batch_space(vec.single_observation_space, n) == sync.observation_space
+        assert vec.action_space == sync.action_space
+        first = vec.reset(seed=5)
+        other = sync.reset(seed=5)
+        assert vec.observation_space.contains(first[0])
+        assert data_equivalence(first[0], other[0]) and _same_info(first[1], other[1])
+        vec.action_space.seed(0)
+        ends = 0
+        for _ in range(120):
+            actions = vec.action_space.sample()
+            a, b = vec.step(actions), sync.step(actions)
+            assert vec.observation_space.contains(a[0])
+            assert a[1].dtype == np.float64 and a[2].dtype == a[3].dtype == bool
+            assert data_equivalence(a[:4], b[:4]) and _same_info(a[4], b[4])
+            ends += int((a[2] | a[3]).sum())
+        assert ends >= 3, "the rollout covers episode ends and autoresets"
+        again = vec.reset(seed=5)
+        assert data_equivalence(again[0], first[0])
+        with pytest.raises(ValueError, match="actions must be 3 integers in"):
+            vec.step(np.array([0, 1, 9]))
+    finally:
+        vec.close()
+        sync.close()
