@@ -14,18 +14,24 @@ frames shaped ``[num_envs, T]`` (env rows, time last), so PPO is the same algori
   for every worker's rollout, all collected by the current policy (on-policy, as ``sync``).
 - ``ray``: TorchRL's :class:`~torchrl.collectors.distributed.RayCollector` (synchronous, like
   ``multi``): ``collector_workers`` Ray actors, each a ``Collector`` over ``num_envs / collector_workers``
-  envs. ``ray_address=null`` starts a local Ray instance bound to 127.0.0.1; ``ray_address=auto``
-  joins the cluster of this node (``ray start --head`` / ``ray start --address=<head>:6379`` ran
-  here), ``ray_address=ray://<head>:10001`` a remote one through Ray Client. ``ray`` is an optional
-  dependency (``pip install -e ".[distributed]"``), imported only here.
+  envs. ``ray_address=null`` starts a local Ray instance bound to 127.0.0.1 with
+  ``collector_workers x ray_worker_cpus`` CPUs (so every actor gets its reservation); ``ray_address=auto``
+  joins the cluster of this node (``RAY_ADDRESS``, or ``ray start --head`` / ``ray start
+  --address=<head>:6379`` ran here), ``<head>:6379`` a cluster's head, ``ray://<head>:10001`` a remote
+  one through Ray Client. ``ray`` is an optional dependency (``pip install -e ".[distributed]"``),
+  imported only here.
 
 Workers build their envs themselves (:func:`prism_rl.train.rollout.worker_env`, with the frozen encoder
 for ``policy=prism``) from seeds derived from the run's env seed, so ``async``, ``multi`` and ``ray``
 play other scenarios than ``sync`` and are not bitwise deterministic (process scheduling decides
 which batch arrives first, and when weights reach the workers).
 
-:func:`check_collector` runs before anything is built: it refuses ``collector=ray`` without ray and
-more local worker processes than CPU cores unless ``collector_oversubscribe=true``.
+:func:`check_collector` runs before anything is built: it refuses more local worker processes than CPU
+cores (and, for a local Ray instance, more reserved CPUs than cores) unless
+``collector_oversubscribe=true``, ``collector=ray`` without ray, and a ``ray_address`` where nothing
+answers within ``ray_connect_timeout`` seconds (``auto``: no cluster on this node). A collector that
+fails to start later leaves nothing behind: the trainer removes what the run wrote, as for any failure
+before its first checkpoint.
 """
 
 from __future__ import annotations
@@ -33,14 +39,19 @@ from __future__ import annotations
 import functools
 import importlib.util
 import os
+import socket
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from prism_rl.train.config import TrainConfig
 
-__all__ = ["check_collector", "local_processes", "worker_seeds", "make_collector", "as_env_rows", "push_weights",
-           "shutdown"]
+__all__ = ["check_collector", "check_ray_address", "local_processes", "worker_seeds", "make_collector", "as_env_rows",
+           "push_weights", "shutdown"]
+
+#: where ``ray start`` records the address of the cluster this node joined (what ``address="auto"`` reads)
+RAY_CURRENT_CLUSTER = Path("/tmp/ray/ray_current_cluster")
 
 
 def local_processes(cfg: TrainConfig) -> int:
@@ -60,12 +71,10 @@ def check_collector(cfg: TrainConfig) -> None:
     """Refuse a collector this machine cannot run, before any env or network is built.
 
     Raises:
-        ValueError: ``collector=ray`` without the ``ray`` package, or more busy local processes
-            than CPU cores (``os.cpu_count()``) without ``collector_oversubscribe=true``.
+        ValueError: more busy local processes than CPU cores (``os.cpu_count()``), or a local Ray
+            instance reserving more CPUs than that, without ``collector_oversubscribe=true``;
+            ``collector=ray`` without the ``ray`` package; a ``ray_address`` nothing answers at.
     """
-    if cfg.collector == "ray" and importlib.util.find_spec("ray") is None:
-        raise ValueError("collector=ray needs the ray package, which is not installed: "
-                         "pip install -e \".[distributed]\" (or choose collector=sync, async or multi)")
     cores = os.cpu_count() or 1
     busy = local_processes(cfg)
     if busy > cores and not cfg.collector_oversubscribe:
@@ -74,6 +83,66 @@ def check_collector(cfg: TrainConfig) -> None:
             f"{cfg.learner_threads} runs {busy} busy processes or threads on this machine's {cores} CPU cores "
             "(os.cpu_count()); lower collector_workers or learner_threads, or set collector_oversubscribe=true "
             "to run them anyway")
+    if cfg.collector != "ray":
+        return
+    reserved = cfg.collector_workers * cfg.ray_worker_cpus
+    if cfg.ray_address is None and reserved > cores and not cfg.collector_oversubscribe:
+        raise ValueError(
+            f"ray_worker_cpus={cfg.ray_worker_cpus}: collector=ray with collector_workers={cfg.collector_workers} "
+            f"reserves {reserved} CPUs of the local Ray instance on this machine's {cores} CPU cores; lower "
+            "ray_worker_cpus or collector_workers, set collector_oversubscribe=true, or give ray_address=<a cluster>")
+    if importlib.util.find_spec("ray") is None:
+        raise ValueError("collector=ray needs the ray package, which is not installed: "
+                         "pip install -e \".[distributed]\" (or choose collector=sync, async or multi)")
+    if cfg.ray_address is not None:
+        check_ray_address(cfg.ray_address, cfg.ray_connect_timeout)
+
+
+def _auto_address() -> str | None:
+    """The address ``ray.init(address="auto")`` would join: ``RAY_ADDRESS``, else the one ``ray start``
+    recorded on this node; None when there is neither."""
+    env = os.environ.get("RAY_ADDRESS")
+    if env and env != "auto":
+        return env
+    if RAY_CURRENT_CLUSTER.is_file():
+        text = RAY_CURRENT_CLUSTER.read_text().strip()
+        return text or None
+    return None
+
+
+def check_ray_address(address: str, timeout: float = 10.0) -> None:
+    """Refuse a ``ray_address`` nothing answers at within ``timeout`` seconds (a TCP connection to the
+    head), before Ray retries for minutes; ``auto``: refuse when this node belongs to no cluster.
+
+    Raises:
+        ValueError: naming ``ray_address`` and what to do.
+    """
+    from prism_rl.train.config import parse_ray_address
+
+    if address == "auto":
+        found = _auto_address()
+        if found is None:
+            raise ValueError(
+                "ray_address=auto: this node belongs to no Ray cluster (no RAY_ADDRESS, no "
+                f"{RAY_CURRENT_CLUSTER}); run `ray start --head` (or `ray start --address=<head>:6379`) here, "
+                "give ray_address=<head>:<port>, or ray_address=null for a local Ray instance")
+        shown = f"ray_address=auto ({found})"
+        try:
+            target = parse_ray_address(found)
+        except ValueError:
+            raise ValueError(f"{shown}: the recorded address is not <host>:<port>") from None
+    else:
+        shown = f"ray_address={address}"
+        target = parse_ray_address(address)
+    host, port = target
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except OSError as err:
+        raise ValueError(
+            f"{shown}: nothing answers at {host}:{port} within ray_connect_timeout={timeout:g} s ({err.strerror or err}); "
+            "start the Ray head there (`ray start --head --port=<port>`), correct the address, or give "
+            "ray_address=null for a local Ray instance") from None
 
 
 def worker_seeds(seed: int, workers: int) -> list[int]:
@@ -121,8 +190,9 @@ def make_collector(cfg: TrainConfig, policy, env, env_seed: int, encoder, env_fa
     from torchrl.collectors.distributed import RayCollector
 
     if cfg.ray_address is None:
-        init = {"num_cpus": workers, "include_dashboard": False, "_node_ip_address": "127.0.0.1",
-                "log_to_driver": False}
+        # every actor reserves ray_worker_cpus: a local instance with fewer CPUs would wait forever
+        init = {"num_cpus": workers * cfg.ray_worker_cpus, "include_dashboard": False,
+                "_node_ip_address": "127.0.0.1", "log_to_driver": False}
     else:
         init = {"address": cfg.ray_address}
     collector = RayCollector(

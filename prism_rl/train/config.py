@@ -153,6 +153,40 @@ class EvalConfig:
         c.done()
 
 
+_RAY_HOST_PORT = re.compile(r"(?P<host>[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})")
+
+
+def parse_ray_address(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a ``<host>:<port>`` or ``ray://<host>:<port>`` address (None for ``auto``);
+    ``ValueError`` naming what is wrong otherwise.
+
+    Examples:
+        >>> parse_ray_address("ray://10.0.0.2:10001"), parse_ray_address("auto")
+        (('10.0.0.2', 10001), None)
+    """
+    if address == "auto":
+        return None
+    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    match = _RAY_HOST_PORT.fullmatch(rest)
+    if match is None:
+        raise ValueError("not <host>:<port>")
+    port = int(match["port"])
+    if not 1 <= port <= 65535:
+        raise ValueError(f"port {port} outside 1-65535")
+    return match["host"].strip("[]"), port
+
+
+def ray_address_problem(address) -> str | None:
+    """What is wrong with a ``ray_address`` value, or None."""
+    if not isinstance(address, str) or not address:
+        return "an empty address"
+    try:
+        parse_ray_address(address)
+    except ValueError as err:
+        return str(err)
+    return None
+
+
 @dataclass
 class EncoderRef:
     """The frozen PRISM encoder (``policy=prism`` only).
@@ -218,10 +252,14 @@ class TrainConfig:
             ``multi`` / ``ray``: they share them, so it must divide ``ppo.num_envs``); 1 for ``sync``.
         collector_oversubscribe: allow more busy local processes than CPU cores (refused otherwise,
             before anything is built).
-        ray_address: ``collector=ray``: ``null`` starts a local Ray instance (127.0.0.1, one CPU per
-            worker); ``auto`` joins the Ray cluster this node belongs to; ``ray://<head>:10001`` one
-            through Ray Client.
-        ray_worker_cpus: CPUs Ray reserves for each worker actor.
+        ray_address: ``collector=ray``: ``null`` starts a local Ray instance (127.0.0.1, with
+            ``collector_workers x ray_worker_cpus`` CPUs); ``auto`` joins the Ray cluster this node
+            belongs to (``RAY_ADDRESS`` or ``ray start`` here); ``<host>:<port>`` a cluster's head (GCS
+            port); ``ray://<host>:<port>`` one through Ray Client. Anything else is refused, and so is
+            an address where nothing answers within ``ray_connect_timeout`` (before anything is built).
+        ray_worker_cpus: CPUs Ray reserves for each worker actor (a local instance gets them all; more
+            than this machine's cores is refused unless ``collector_oversubscribe=true``).
+        ray_connect_timeout: seconds the pre-flight waits for the Ray head to answer.
         env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides (validated
             as a ``SimConfig``).
         policy: the network (:class:`~prism_rl.models.height.HeightConfig`). Its input sizes come from
@@ -250,6 +288,7 @@ class TrainConfig:
     collector_oversubscribe: bool = False
     ray_address: str | None = None
     ray_worker_cpus: int = 1
+    ray_connect_timeout: float = 10.0
     env: dict = field(default_factory=lambda: {"setting": "train"})
     policy: HeightConfig = field(default_factory=HeightConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -297,8 +336,12 @@ class TrainConfig:
         c.one_of("collector", COLLECTORS)
         c.at_least("collector_workers", 1)
         c.at_least("ray_worker_cpus", 1)
-        c.require(self.ray_address is None or bool(self.ray_address), "ray_address",
-                  "must be null (a local Ray instance), 'auto' or 'ray://<head>:<port>'")
+        c.require(self.ray_address is None or ray_address_problem(self.ray_address) is None, "ray_address",
+                  "unknown; allowed: null (a local Ray instance), auto, <host>:<port>, ray://<host>:<port>"
+                  + (f" ({ray_address_problem(self.ray_address)})" if self.ray_address is not None
+                     and ray_address_problem(self.ray_address) else ""))
+        c.require(isinstance(self.ray_connect_timeout, (int, float)) and self.ray_connect_timeout > 0,
+                  "ray_connect_timeout", "must be a number of seconds > 0")
         c.one_of("logger", LOGGERS)
         c.name("run_name")
         if c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",

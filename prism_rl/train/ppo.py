@@ -563,8 +563,12 @@ class PolicyTrainer:
         if remaining <= 0:
             return last_metrics
         batches = math.ceil(remaining / ppo.frames_per_batch)
-        collector = make_collector(cfg, self.net.operator, self.env, self.env_seed, self.encoder, self.env_factory,
-                                   batches * ppo.frames_per_batch, self.device)
+        try:
+            collector = make_collector(cfg, self.net.operator, self.env, self.env_seed, self.encoder,
+                                       self.env_factory, batches * ppo.frames_per_batch, self.device)
+        except BaseException:
+            self._failed = True  # close() removes what a fresh run wrote (no checkpoint to resume from)
+            raise
         bar = tqdm(total=cfg.total_frames, initial=self.frames, disable=not cfg.progress, unit="frames",
                    dynamic_ncols=True, file=sys.stdout)
         start_updates = self.updates

@@ -726,7 +726,8 @@ def test_collector_config_is_checked_before_work(tmp_path):
         tiny_config(collector="cluster")
     with pytest.raises(ValueError, match=r"ray_worker_cpus=0 must be an integer >= 1"):
         tiny_config(collector="ray", ray_worker_cpus=0)
-    with pytest.raises(ValueError, match=r"ray_address='' must be null \(a local Ray instance\), 'auto' or"):
+    with pytest.raises(ValueError, match=r"ray_address='' unknown; allowed: null \(a local Ray instance\), auto, "
+                                         r"<host>:<port>, ray://<host>:<port>"):
         tiny_config(collector="ray", ray_address="")
     cores = os.cpu_count()
     many = tiny_config(collector="multi", collector_workers=cores * 2, ppo={"num_envs": cores * 4})
@@ -769,6 +770,78 @@ def test_bad_collector_fails_before_any_env_is_built(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"on this machine's 1 CPU cores"):
         PolicyTrainer(tiny_config(collector="multi", collector_workers=2), tmp_path / "multi", factory)
     assert built == [] and not (tmp_path / "ray").exists() and not (tmp_path / "multi").exists()
+
+
+@pytest.mark.parametrize("address", ["localhost", "ray://head", "127.0.0.1:99999", "http://head:6379", "head:port"])
+def test_malformed_ray_addresses_are_refused(address):
+    with pytest.raises(ValueError, match=rf"ray_address='{address}' unknown; allowed: null \(a local Ray instance\), "
+                                         r"auto, <host>:<port>, ray://<host>:<port>"):
+        tiny_config(collector="ray", ray_address=address)
+    for good in ("auto", "10.0.0.2:6379", "ray://head-node.cluster:10001", "[::1]:6379"):
+        assert tiny_config(collector="ray", ray_address=good).ray_address == good
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:  # bound, never listening: a connection is refused at once
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_each_bad_ray_setting_is_refused_before_anything_is_built(tmp_path, monkeypatch):
+    """Ray settings that would hang or retry for minutes are refused in the pre-flight, nothing built or written."""
+    import importlib.util
+
+    from prism_rl.train import collectors
+
+    built = []
+
+    def factory(*args):
+        built.append(args)
+        return fake_env_factory(*args)
+
+    real_find_spec = importlib.util.find_spec  # as if ray were installed: the checks after the import one run
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: object() if name == "ray" else real_find_spec(name, *a))
+    cores = os.cpu_count() or 1
+    # a local instance whose actors reserve more CPUs than the machine has would wait forever
+    with pytest.raises(ValueError, match=rf"ray_worker_cpus={cores + 1}: collector=ray with collector_workers=1 "
+                                         rf"reserves {cores + 1} CPUs of the local Ray instance on this machine's {cores}"):
+        PolicyTrainer(tiny_config(collector="ray", ray_worker_cpus=cores + 1), tmp_path / "cpus", factory)
+    # an address where nothing answers: refused within ray_connect_timeout, not after minutes of retries
+    port = _closed_port()
+    with pytest.raises(ValueError, match=rf"ray_address=127.0.0.1:{port}: nothing answers at 127.0.0.1:{port} within "
+                                         r"ray_connect_timeout=2 s"):
+        PolicyTrainer(tiny_config(collector="ray", ray_address=f"127.0.0.1:{port}", ray_connect_timeout=2.0),
+                      tmp_path / "addr", factory)
+    with pytest.raises(ValueError, match=rf"ray_address=ray://127.0.0.1:{port}: nothing answers"):
+        collectors.check_ray_address(f"ray://127.0.0.1:{port}", 2.0)
+    # auto on a node that joined no cluster: a clear refusal instead of Ray's ConnectionError
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setattr(collectors, "RAY_CURRENT_CLUSTER", tmp_path / "no_cluster")
+    with pytest.raises(ValueError, match=r"ray_address=auto: this node belongs to no Ray cluster"):
+        PolicyTrainer(tiny_config(collector="ray", ray_address="auto"), tmp_path / "auto", factory)
+    monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
+    with pytest.raises(ValueError, match=rf"ray_address=auto \(127.0.0.1:{port}\): nothing answers"):
+        collectors.check_ray_address("auto", 2.0)
+    assert built == [] and not any(tmp_path.iterdir())
+
+
+def test_a_collector_that_fails_to_start_leaves_nothing_behind(tmp_path, monkeypatch):
+    """The next run of that name starts clean: config.json and the logger's folder are removed."""
+    from prism_rl.train import ppo
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the collector's workers did not start")
+
+    monkeypatch.setattr(ppo, "make_collector", broken)
+    run = tmp_path / "run"
+    with pytest.raises(RuntimeError, match="did not start"):
+        train(tiny_config("height", logger="tensorboard", run_name="r"), run, env_factory=fake_env_factory)
+    assert not run.exists()
+    monkeypatch.undo()
+    train(tiny_config("height", logger="none", run_name="r"), run, env_factory=fake_env_factory)  # not refused
+    assert (run / "checkpoints" / "final.pt").is_file()
 
 
 def test_worker_seeds_keep_one_worker_and_differ_across_workers():
