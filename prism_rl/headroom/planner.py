@@ -25,7 +25,8 @@ Plan (every ``replan_every`` steps, per env):
    Humans blind to the robot (``Scenario.human_sees_robot``) move in a robot-free copy, exactly as
    the simulator does (:class:`prism_rl.sim.crowd.Crowd`). ``prediction="shared"`` uses one copy in
    which the robot follows the previous best plan (cheaper, ``C`` times fewer ORCA steps).
-4. **Score**: the env's own reward terms (:meth:`prism_rl.sim.world.World.step`, same order: collision,
+4. **Score**: the env's own reward terms (:func:`prism_rl.sim.dynamics.step_reward`, which
+   :meth:`prism_rl.sim.world.World.step` uses, same order: collision,
    goal, danger, else progress; minus the spin, reverse and time penalties), summed over the horizon
    with ``discount`` and cut at the first collision or goal. Progress is measured on a geodesic
    distance field to the goal (Dijkstra on a ``grid_resolution`` grid around the furniture), the
@@ -47,6 +48,7 @@ import pyrvo
 
 from prism_rl.sim.config import SimConfig
 from prism_rl.sim.crowd import _box_polygon, orca_parameters
+from prism_rl.sim.dynamics import potential_reward, step_reward, unicycle_move, unicycle_speeds
 from prism_rl.sim.geometry import point_box_distance
 from prism_rl.sim.scenario import wall_boxes
 
@@ -153,24 +155,25 @@ def tracking_actions(cfg: SimConfig, v0: float, w0: float, targets: np.ndarray, 
 
 
 def robot_rollout(cfg: SimConfig, position, heading: float, v0: float, w0: float, actions: np.ndarray):
-    """The env's unicycle update (:meth:`World.step`) for ``[C, H]`` discrete action sequences.
+    """The env's unicycle update (:func:`prism_rl.sim.dynamics.unicycle_speeds` and
+    :func:`~prism_rl.sim.dynamics.unicycle_move`, what :meth:`World.step` runs) for ``[C, H]`` discrete
+    action sequences.
 
     Returns:
         ``start [C, H, 2]`` (position at the start of each step: where the humans see the robot),
         ``velocity [C, H, 2]`` (world-frame velocity during each step), ``end [C, H, 2]`` (after it),
         ``v [C, H]`` and ``w [C, H]`` (the speeds during each step), ``theta [C, H]`` (heading during it).
     """
-    dv, dw = np.asarray(cfg.action_dv), np.asarray(cfg.action_dw)
     c, horizon = actions.shape
-    v, w = np.empty((c, horizon)), np.empty((c, horizon))
+    v, w, theta = np.empty((c, horizon)), np.empty((c, horizon)), np.empty((c, horizon))
+    velocity, end = np.empty((c, horizon, 2)), np.empty((c, horizon, 2))
     vv, ww = np.full(c, float(v0)), np.full(c, float(w0))
-    for t in range(horizon):  # clipped step by step, as the env does
-        vv = np.clip(vv + dv[actions[:, t] // 3], -cfg.v_max, cfg.v_max)
-        ww = np.clip(ww + dw[actions[:, t] % 3], -cfg.w_max, cfg.w_max)
-        v[:, t], w[:, t] = vv, ww
-    theta = float(heading) + np.cumsum(w, axis=1) * cfg.dt
-    velocity = v[..., None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-    end = np.asarray(position, dtype=float) + np.cumsum(velocity * cfg.dt, axis=1)
+    pos = np.broadcast_to(np.asarray(position, dtype=float), (c, 2))
+    head = np.full(c, float(heading))
+    for t in range(horizon):  # the env's own step (prism_rl.sim.dynamics), step by step
+        vv, ww = unicycle_speeds(cfg, vv, ww, actions[:, t], discrete=True)
+        theta[:, t], velocity[:, t], pos, head = unicycle_move(cfg, pos, head, vv, ww)
+        v[:, t], w[:, t], end[:, t] = vv, ww, pos
     start = np.concatenate([np.broadcast_to(np.asarray(position, float), (c, 1, 2)), end[:, :-1]], axis=1)
     return start, velocity, end, v, w, theta
 
@@ -419,17 +422,13 @@ def score(cfg: SimConfig, pcfg: PlannerConfig, field: DistanceField, statics: np
         collision_human = np.zeros((c, horizon), bool)
     collision = collision_obstacle | collision_human
     success = (np.linalg.norm(end - np.asarray(goal, float), axis=-1) < cfg.goal_tolerance) & ~collision
-    danger = (d_h < cfg.discomfort_dist) & ~collision & ~success
     geo = field(np.concatenate([np.broadcast_to(np.asarray(position, float), (c, 1, 2)), end], axis=1))
-    progress = np.clip(cfg.potential_factor * (geo[:, :-1] - geo[:, 1:]), -cfg.potential_clip, cfg.potential_clip)
+    progress = potential_reward(cfg, geo[:, :-1], geo[:, 1:])
     turn = heading_cost(cfg, field, np.asarray(position, float), float(heading)) - heading_cost(
         cfg, field, end[:, -1], theta[:, -1])
     progress[:, -1] += cfg.potential_factor * turn
-    reward = np.select([collision, success, danger],
-                       [np.full_like(progress, cfg.reward_collision), np.full_like(progress, cfg.reward_goal),
-                        (d_h - cfg.discomfort_dist) * cfg.discomfort_factor * cfg.dt], progress)
-    reward = reward - np.minimum(cfg.spin_penalty * w**2, cfg.spin_penalty_cap)
-    reward = reward - np.where(v < 0, cfg.back_penalty * np.abs(v), 0.0) - cfg.time_penalty
+    # the env's reward terms (prism_rl.sim.dynamics.step_reward), without a time limit inside the horizon
+    reward = step_reward(cfg, progress=progress, d_min=d_h, v=v, w=w, collision=collision, success=success)
     ended = collision | success
     alive = np.concatenate([np.ones((c, 1), bool), ~np.cumsum(ended, axis=1)[:, :-1].astype(bool)], axis=1)
     return (reward * alive * pcfg.discount ** np.arange(horizon)).sum(axis=1)

@@ -17,6 +17,7 @@ import pybullet as p
 
 from prism_rl.sim.config import SimConfig
 from prism_rl.sim.crowd import Crowd
+from prism_rl.sim.dynamics import potential_reward, step_reward, unicycle_move, unicycle_speeds
 from prism_rl.sim.geometry import cast_rays, line_of_sight
 from prism_rl.sim.scenario import Scenario, wall_boxes
 
@@ -278,15 +279,7 @@ class World:
     # ------------------------------------------------------------------- step
     def apply_action(self, action: np.ndarray) -> None:
         """Update ``(v, omega)`` from ``action`` (``[N]`` int in [0, 9) or ``[N, 2]`` float)."""
-        cfg = self.cfg
-        if cfg.action_space == "discrete":
-            dv = np.asarray(cfg.action_dv)[action // 3]
-            dw = np.asarray(cfg.action_dw)[action % 3]
-            v, w = self.robot_v + dv, self.robot_w + dw
-        else:
-            v, w = action[:, 0], action[:, 1]
-        self.robot_v = np.clip(v, -cfg.v_max, cfg.v_max)
-        self.robot_w = np.clip(w, -cfg.w_max, cfg.w_max)
+        self.robot_v, self.robot_w = unicycle_speeds(self.cfg, self.robot_v, self.robot_w, action)
 
     def human_surface_distance(self) -> np.ndarray:
         """``[N]`` closest robot-to-human surface distance (``inf`` without humans)."""
@@ -304,11 +297,10 @@ class World:
         self.prev_agents_position = self.agents_position()
         self.apply_action(action)
         # humans react to the robot's position now and the velocity it is about to move with
-        heading = self.robot_heading + self.robot_w * cfg.dt
-        robot_velocity = self.robot_v[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        _, robot_velocity, position, heading = unicycle_move(cfg, self.robot_position, self.robot_heading,
+                                                             self.robot_v, self.robot_w)
         self.crowd.step(self.robot_position, robot_velocity, envs)
-        self.robot_heading = (heading + np.pi) % (2 * np.pi) - np.pi
-        self.robot_position = self.robot_position + robot_velocity * cfg.dt
+        self.robot_heading, self.robot_position = heading, position
         self.step_count += 1
         self.path_length += np.abs(self.robot_v) * cfg.dt
         self._sync_bodies(envs)
@@ -324,18 +316,9 @@ class World:
         collision_obstacle = contacts["collision_obstacle"] & ~timeout & ~collision_human
         collision = collision_human | collision_obstacle
         success = (goal_dist < cfg.goal_tolerance) & ~timeout & ~collision
-        danger = (d_min < cfg.discomfort_dist) & ~timeout & ~collision & ~success
 
-        potential = np.clip(cfg.potential_factor * (self.goal_distance - goal_dist), -cfg.potential_clip, cfg.potential_clip)
-        reward = np.select(
-            [timeout, collision, success, danger],
-            [np.full(self.num_envs, cfg.reward_timeout), np.full(self.num_envs, cfg.reward_collision),
-             np.full(self.num_envs, cfg.reward_goal), (d_min - cfg.discomfort_dist) * cfg.discomfort_factor * cfg.dt],
-            potential,
-        )
-        reward = reward - np.minimum(cfg.spin_penalty * self.robot_w**2, cfg.spin_penalty_cap)
-        reward = reward - np.where(self.robot_v < 0, cfg.back_penalty * np.abs(self.robot_v), 0.0)
-        reward = reward - cfg.time_penalty
+        reward = step_reward(cfg, progress=potential_reward(cfg, self.goal_distance, goal_dist), d_min=d_min,
+                             v=self.robot_v, w=self.robot_w, collision=collision, success=success, timeout=timeout)
         self.goal_distance = goal_dist
 
         for name, flag in zip(OUTCOMES, (success, collision_human, collision_obstacle, timeout)):

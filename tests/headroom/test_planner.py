@@ -43,10 +43,10 @@ def test_robot_rollout_matches_the_env():
     w = env.world
     acts = tracking_actions(cfg, 0.0, 0.0, np.array([[0.5, 0.4]]), 15)
     _, _, end, v, _, theta = robot_rollout(cfg, w.robot_position[0], w.robot_heading[0], 0.0, 0.0, acts)
-    for t in range(15):
+    for t in range(15):  # one home for the unicycle step (prism_rl.sim.dynamics): bit for bit the same
         w.step(acts[:, t])
-        np.testing.assert_allclose(w.robot_position[0], end[0, t], atol=1e-9)
-        assert w.robot_v[0] == pytest.approx(v[0, t])
+        np.testing.assert_array_equal(w.robot_position[0], end[0, t])
+        assert w.robot_v[0] == v[0, t]
     assert v[0, -1] == pytest.approx(0.5) and theta[0, -1] > 0
     env.close()
 
