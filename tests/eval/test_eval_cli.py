@@ -35,9 +35,10 @@ def _check_sweep(sweep: Path):
 
 def test_joblib_multirun_then_report(tmp_path, capsys):
     pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
-    res = _prism_eval(["-m", "variant=goal,random", *TINY, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], tmp_path)
+    res = _prism_eval(["-m", "variant=goal,random", *TINY, "hydra/launcher=prism_joblib", "hydra.launcher.n_jobs=2"], tmp_path)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "Joblib.Parallel" in res.stdout + res.stderr
+    assert "ConfigStore schema with the same name" not in res.stdout + res.stderr  # no deprecation warning
     assert "goal seed=0 train: 100%" in res.stderr and "3/3" in res.stderr  # each job's episode bar
     sweep = tmp_path / "sweep"
     _check_sweep(sweep)
@@ -51,7 +52,7 @@ def test_joblib_multirun_then_report(tmp_path, capsys):
 @pytest.mark.slow
 def test_submitit_local_multirun(tmp_path):
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
-    res = _prism_eval(["-m", "variant=goal,random", *TINY, "hydra/launcher=submitit_local"], tmp_path, timeout=600)
+    res = _prism_eval(["-m", "variant=goal,random", *TINY, "hydra/launcher=prism_submitit_local"], tmp_path, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     _check_sweep(tmp_path / "sweep")
 
@@ -64,6 +65,24 @@ def _compose(overrides):
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         return OmegaConf.to_container(compose("evaluate", overrides=overrides), resolve=True)
+
+
+@pytest.mark.parametrize("launcher", ["prism_joblib", "prism_submitit_local", "prism_submitit_slurm"])
+def test_launcher_configs_compose_without_a_deprecation_warning(launcher, recwarn):
+    """The project's launcher files extend the plugins' configs by name, so Hydra has no same-name schema
+    to match (deprecated since Hydra 1.1) and prints no warning."""
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    from hydra import compose, initialize_config_dir
+
+    from prism_rl.eval.cli import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose("evaluate", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True)
+    assert not [w for w in recwarn if "ConfigStore schema with the same name" in str(w.message)]
+    settings = {"prism_joblib": ("n_jobs", 2), "prism_submitit_local": ("timeout_min", 60),
+                "prism_submitit_slurm": ("timeout_min", 4320)}[launcher]
+    assert cfg.hydra.launcher[settings[0]] == settings[1]
 
 
 def test_config_composes_to_a_valid_evaluate_config(tmp_path):
