@@ -26,7 +26,7 @@ LAYERS = {
     "prism_rl.eval": 6, "prism_rl.headroom": 6,
     "prism_rl.cli": 7, "prism_rl.bench": 7, "prism_rl.commands": 7,
 }
-#: boundaries inside one layer or across it that the layer numbers do not express (DESIGN.md)
+#: boundaries inside one layer or across it that the layer numbers do not express
 FORBIDDEN = {
     "prism_rl.transforms": ("prism_rl.sim",),
     "prism_rl.models": ("prism_rl.sim", "prism_rl.envs", "prism_rl.transforms"),

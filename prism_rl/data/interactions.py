@@ -5,7 +5,7 @@ exactly as :class:`~prism_rl.transforms.TrajectoryHistory` produces them at depl
 frame, same finite-difference velocities, same masks). Every human of a frame that has ``T`` valid
 frames (and, by default, another agent within the StyleEncoder's gate radius) is a *target*; a
 *sample* of the paper is one target with its context (the other agents of its frame). Frames let the
-trainer embed a shared context once for all its targets (DESIGN.md, Performance notes).
+trainer embed a shared context once for all its targets.
 
 A frame (TensorDict, batch ``[F]``):
 

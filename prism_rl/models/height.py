@@ -1,6 +1,7 @@
 """The HEIGHT actor-critic as TensorDict modules, in three input variants.
 
-The network of REFERENCE section 2 (HEIGHT, Liu et al. 2024)::
+The network of HEIGHT (Liu et al., "HEIGHT: Heterogeneous Interaction Graph Transformer for Robot
+Navigation in Crowded and Constrained Environments", 2024)::
 
     robot node  -> Linear(R_in, 64)+ReLU ----------------------+--> Linear(64, 32)+ReLU ------+
     humans [K,F]-> Linear(F, 128)+ReLU -> self-attention(8 heads,        |                    |

@@ -1,7 +1,10 @@
 """Every number of the crowd simulator, in one dataclass, plus the five evaluation settings.
 
 ``SimConfig`` is the schema behind ``CrowdNavEnv(**overrides)`` and the YAML files in ``conf/env/``.
-Units: metres, seconds, radians. Defaults follow the PRISM paper and HEIGHT (REFERENCE sections 1-3).
+Units: metres, seconds, radians. Defaults follow the PRISM paper (Chen, Taketsugu and Ukita, "PRISM: Predictive Representation of
+Interaction Style and Motion for Social Robot Navigation") and HEIGHT (Liu et al., "HEIGHT: Heterogeneous
+Interaction Graph Transformer for Robot Navigation in Crowded and Constrained Environments", 2024), with
+ORCA humans (van den Berg et al., "Reciprocal n-Body Collision Avoidance", 2011).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ ACTION_SPACES = ("discrete", "continuous")
 #: applies it under the setting's counts, and explicit overrides win over it.
 #:
 #: - ``default``: the project's defaults (every human sees the robot, goals 5-6 m away);
-#: - ``paper``: HEIGHT's released config as the PRISM paper's Table 2 implies it (REFERENCE section 2):
+#: - ``paper``: HEIGHT's released config as the PRISM paper's Table 2 implies it (HEIGHT's released config):
 #:   only 20 % of the humans react to the robot, goals 7-9 m away (longer episodes, more human
 #:   collisions than obstacle collisions for a HEIGHT policy); chosen with the headroom probe
 #:   (``docs/headroom``).
@@ -128,7 +131,7 @@ class SimConfig:
     human_box_clearance: float = 0.1
     human_tries: int = 200
 
-    # --- reward (HEIGHT, REFERENCE section 2; checked in this order) ---
+    # --- reward (HEIGHT's reward; checked in this order) ---
     reward_timeout: float = 0.0
     reward_collision: float = -20.0
     reward_goal: float = 20.0
