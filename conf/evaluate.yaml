@@ -7,7 +7,7 @@
 #   prism-eval -m variant=height,prism,oracle seed=0,1,2 \
 #       env=train,less_crowded,more_crowded,less_constrained,more_constrained
 #   prism-eval -m variant=prism seed=0,1,2 ablation=alpha_removed,z_shuffled,z_zeroed env=train
-#   prism-eval -m ... hydra/launcher=joblib                  # local parallel jobs (conf/hydra/launcher/)
+#   prism-eval -m ... hydra/launcher=prism_joblib                  # local parallel jobs (conf/hydra/launcher/)
 #   prism-report outputs/eval/table2                        # Table 2, curves
 #
 # Every job writes records.csv, summary.json, tb/ (and videos/) to
@@ -37,6 +37,7 @@ device: cpu               # cpu | cuda | cuda:<i>
 max_batched_steps: 0      # safety cap; 0 = (ceil(episodes / num_envs) + 1) * (time limit steps + 1)
 num_threads: 1            # torch threads per job (null: torch's default; 1 is faster on a busy CPU)
 tensorboard: true         # summary scalars (and videos) in <job dir>/tb
+logger: null              # tensorboard | csv | none (TorchRL loggers); null: tensorboard when `tensorboard` is true
 overwrite: false          # true: replace a job directory that holds another job's results (else refused)
 
 render: false             # true: top-down GIFs of the first render_options.episodes episodes

@@ -19,14 +19,15 @@ checkpoint_every: 20    # updates between atomic checkpoints (one more at the en
 log_every: 1            # updates between TensorBoard scalars
 episode_window: 200     # recent episodes behind the success / collision / timeout rates
 progress: true          # tqdm bar: frames, frames/s, recent success rate
-logger: tensorboard     # tensorboard | none
+logger: tensorboard     # tensorboard | csv | none (TorchRL loggers)
 collector: sync         # sync: collect then optimise (deterministic) | async: worker processes collect the
                         # next batches while this one optimises (~2x frames/s on 2 free cores, not bitwise
                         # deterministic, batches up to collector_workers updates behind) | multi: workers
                         # share the envs, collect each batch together (on-policy) | ray: as multi, on Ray
 collector_workers: 1    # worker processes (async: num_envs envs each; multi / ray: num_envs / workers each)
 collector_oversubscribe: false  # allow more busy local processes than CPU cores (refused otherwise)
-ray_address: null       # collector=ray: null = local Ray on 127.0.0.1 | auto = this node's cluster | ray://head:10001
+ray_address: null       # collector=ray: null = local Ray on 127.0.0.1 | auto = this node's cluster | host:port | ray://head:10001
+ray_connect_timeout: 10.0  # seconds to reach ray_address before anything is built
 ray_worker_cpus: 1      # CPUs Ray reserves per worker actor
 torch_threads: 1        # torch.set_num_threads (0: torch default); 1 wins on a small shared CPU, where
                         # two OpenMP threads spin-wait on each other while the simulator holds a core
@@ -38,6 +39,8 @@ eval:
   episodes: 32          # one episode per eval env, deterministic actions
   seed: 1000003         # held-out scenario seed (must differ from `seed`)
   max_steps: 600        # safety cap; the env's 50 s time limit (500 steps) ends episodes first
+  video_every: 0        # record one episode into the logger every this many evaluations (0: never)
+  video_size: 128       # pixels of the recorded frames
 
 encoder:                # policy=prism only: the frozen phase-1 encoder
   checkpoint: null      # path of the encoder checkpoint

@@ -1,4 +1,5 @@
-# HEIGHT actor-critic (prism_rl.models.height.HeightConfig); REFERENCE section 2.
+# HEIGHT actor-critic (prism_rl.models.height.HeightConfig): the network of Liu et al., "HEIGHT: Heterogeneous
+# Interaction Graph Transformer for Robot Navigation in Crowded and Constrained Environments" (2024).
 # policy=height is the geometry-only baseline; prism.yaml, oracle.yaml, oracle_vis.yaml and vis.yaml extend
 # this file and change only `variant`, so the networks are identical apart from the per-human input row.
 variant: height            # height | prism | oracle | oracle_vis | vis

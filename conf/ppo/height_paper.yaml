@@ -1,4 +1,4 @@
-# PPO exactly as HEIGHT trains (REFERENCE section 2). Pair with total_frames=200000000 for the paper's
+# PPO exactly as HEIGHT's released training runs it. Pair with total_frames=200000000 for the paper's
 # budget (about 50 h on HEIGHT's 24-core + RTX 4090 machine; far out of reach on 2 CPU cores).
 num_envs: 28            # HEIGHT: 28 parallel envs
 rollout_steps: 30       # HEIGHT: 30 steps per rollout -> 840 frames per update
