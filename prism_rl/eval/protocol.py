@@ -301,7 +301,7 @@ def train_and_evaluate(protocol: ProtocolConfig, config: str, arm: str, seed: in
 
     cfg = compose_config(run_overrides(protocol, config, arm, seed, extra))
     final = run_dir / "final_eval.json"
-    if final.is_file() and read_run(run_dir, protocol) is not None:
+    if read_run(run_dir, protocol) is not None:  # finished and evaluated: only read
         return
     with PolicyTrainer(cfg, run_dir) as trainer:
         trainer.train()
