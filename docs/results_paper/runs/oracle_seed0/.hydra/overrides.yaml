@@ -1,9 +1,0 @@
-- regime=paper
-- policy=oracle
-- seed=0
-- total_frames=4000000
-- eval.every=50
-- run_name=$\{policy.variant\}_seed$\{seed\}
-- encoder.checkpoint=docs/results_paper/checkpoints/encoder.pt
-- resume=auto
-- progress=False

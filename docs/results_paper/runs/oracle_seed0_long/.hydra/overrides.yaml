@@ -1,8 +1,0 @@
-- regime=paper
-- policy=oracle
-- seed=0
-- total_frames=8000000
-- eval.every=50
-- run_name=oracle_seed0_long
-- resume=True
-- progress=False
