@@ -131,14 +131,14 @@ EVAL_CASES = [
 
 def _refused(main, argv, tmp_path, capsys) -> str:
     """Run a command in-process; it must exit with status 2 in the pre-flight and write nothing."""
-    import hydra
+    from prism_rl import launch
 
     def never(*args, **kwargs):
-        pytest.fail(f"{argv}: the pre-flight let it through; Hydra would start the job")
+        pytest.fail(f"{argv}: the pre-flight let it through; Hydra started the job")
 
     before = sorted(tmp_path.rglob("*"))
     with pytest.MonkeyPatch.context() as mp, pytest.raises(SystemExit) as exit_info:
-        mp.setattr(hydra, "main", never)
+        mp.setattr(launch, "run_job_task", never)
         main(argv)
     assert exit_info.value.code == 2
     assert sorted(tmp_path.rglob("*")) == before, "a refused command wrote files"
@@ -156,7 +156,7 @@ def test_prism_eval_refuses_before_writing(overrides, message, tmp_path, capsys)
 @pytest.mark.parametrize("multirun", [False, True])
 def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path, capsys, monkeypatch):
     """A job that fails after Hydra made the job directory (here: the machine cannot run it): what
-    Hydra wrote is removed again, with the folders it created, and the error is one line, exit 1."""
+    Hydra wrote is removed again, with the folders it created, and the error is one line, exit 2."""
     import torch
 
     from prism_rl.eval.cli import eval_main
@@ -165,7 +165,7 @@ def test_a_job_that_fails_inside_hydra_leaves_nothing_behind(multirun, tmp_path,
     argv = [*(["-m"] if multirun else []), "variant=goal", "device=cuda", "episodes=2", f"outputs={tmp_path / 'out'}"]
     with pytest.raises(SystemExit) as exit_info:
         eval_main(argv)
-    assert exit_info.value.code == 1
+    assert exit_info.value.code == 2
     assert sorted(tmp_path.rglob("*")) == []
     err = capsys.readouterr().err
     assert "prism-eval: error: device='cuda' but this machine has no CUDA device" in err
@@ -208,8 +208,6 @@ TRAIN_CASES = [
     (["collector=multi", "collector_workers=0"], "collector_workers=0 must be an integer >= 1"),
     (["collector_workers=2"], "collector_workers=2 needs collector=async, multi or ray"),
     (["collector=multi", "collector_workers=3"], "ppo.num_envs=32 must be divisible by collector_workers=3"),
-    (["collector=multi", "collector_workers=1024", "ppo.num_envs=1024", "ppo.minibatches=4"],
-     "runs 1024 busy processes or threads on this machine's"),
     (["+env.dt=inf"], "env.dt=inf must be finite"),
     (["+env.reward_collision=nan"], "env.reward_collision=nan must be finite"),
     (["+env.time_horizon=[10,2]"], "env.time_horizon=(10.0, 2.0) must be a pair (aggressive, cautious)"),
@@ -241,6 +239,40 @@ def test_prism_train_refuses_before_writing(overrides, message, tmp_path, capsys
     assert "prism-train: error: " in err and message in err
 
 
+def _refused_in_job(main, argv, tmp_path, capsys) -> str:
+    """Run a command in-process; the pre-flight lets it through (it does not judge this machine), the
+    job refuses it in one line, exit 2, and what Hydra wrote is removed again."""
+    from prism_rl import launch
+
+    started = []
+    real = launch.run_job_task
+
+    def job(app, dcfg):
+        started.append(app.prog)
+        return real(app, dcfg)
+
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.MonkeyPatch.context() as mp, pytest.raises(SystemExit) as exit_info:
+        mp.setattr(launch, "run_job_task", job)
+        main(argv)
+    assert exit_info.value.code == 2 and started, (exit_info.value.code, started)
+    assert sorted(tmp_path.rglob("*")) == before, "a refused job left files behind"
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err
+
+
+def test_prism_train_checks_the_machine_in_the_job(tmp_path, capsys):
+    """CPU cores are the machine's that runs the job: the pre-flight passes, the job refuses."""
+    from prism_rl.train.ppo import main
+
+    argv = ["collector=multi", "collector_workers=1024", "ppo.num_envs=1024", "ppo.minibatches=4",
+            f"hydra.run.dir={tmp_path / 'run'}"]
+    err = _refused_in_job(main, argv, tmp_path, capsys)
+    assert "prism-train: error: collector=multi with collector_workers=1024" in err
+    assert "runs 1024 busy processes or threads on this machine's" in err
+
+
 def test_prism_train_refuses_collector_ray_without_ray(tmp_path, capsys):
     import importlib.util
 
@@ -249,7 +281,8 @@ def test_prism_train_refuses_collector_ray_without_ray(tmp_path, capsys):
     from prism_rl.train.ppo import main
 
     argv = ["collector=ray", "collector_workers=2", f"hydra.run.dir={tmp_path / 'run'}"]
-    assert "collector=ray needs the ray package, which is not installed" in _refused(main, argv, tmp_path, capsys)
+    assert "collector=ray needs the ray package, which is not installed" in _refused_in_job(main, argv, tmp_path,
+                                                                                          capsys)
 
 
 def test_prism_train_refuses_an_existing_run_without_resume(tmp_path, capsys):

@@ -94,10 +94,11 @@ def test_one_version_licence_and_typing_marker():
     assert "py.typed" in _pyproject()["tool"]["setuptools"]["package-data"]["prism_rl"]
 
 
-def test_hydra_is_capped_while_its_internals_are_imported():
+def test_hydra_through_its_public_api_only():
     internal = [p for p in (ROOT / "prism_rl").rglob("*.py") if "hydra._internal" in p.read_text()]
+    assert internal == []
     hydra = [d for d in _pyproject()["project"]["optional-dependencies"]["train"] if d.startswith("hydra-core")]
-    assert hydra and (not internal or "<1.4" in hydra[0]), (hydra, internal)
+    assert hydra and "<1.4" in hydra[0], hydra
 
 
 def test_test_extra_installs_every_extra_the_tests_use():
@@ -132,10 +133,13 @@ def test_config_dir_check_names_the_value_and_what_was_expected(tmp_path):
 
 
 def test_bad_config_dir_is_refused_before_anything_is_written(tmp_path, capsys):
-    from prism_rl.launch import preflight
+    from prism_rl.launch import hydra_app
+
+    def never(*args):
+        pytest.fail("the job ran")
 
     with pytest.raises(SystemExit) as exit_:
-        preflight("prism-train", "train", lambda values, job_dir: values,
+        hydra_app("prism-train", "train", lambda values, job_dir: values, never,
                   ["--config-dir", str(tmp_path), f"hydra.run.dir={tmp_path / 'run'}"])
     assert exit_.value.code == 2
     err = capsys.readouterr().err

@@ -714,11 +714,10 @@ def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
 
 # ======================================================================================= Hydra
 def _validate(values: Mapping[str, Any], run_dir: Path | None) -> TrainConfig:
-    """The whole ``prism-train`` config, whether this machine can run its collector, what ``resume``
-    finds in the run directory (the checkpoint loads and fits), and the encoder ``policy=prism`` reads
-    (it loads into a frozen encoder): every file the run reads is checked before any work."""
+    """The whole ``prism-train`` config, what ``resume`` finds in the run directory (the checkpoint
+    loads and fits), and the encoder ``policy=prism`` reads (it loads into a frozen encoder): every
+    file the run reads is checked before any work. The machine is :func:`_check_machine`'s."""
     cfg = TrainConfig.from_dict(values)
-    check_collector(cfg)
     if run_dir is not None:
         check_run_dir(cfg, run_dir)
     if cfg.policy.variant == "prism" and cfg.encoder.checkpoint:
@@ -726,6 +725,14 @@ def _validate(values: Mapping[str, Any], run_dir: Path | None) -> TrainConfig:
 
         load_encoder(cfg.encoder.checkpoint)  # CheckpointError: a refusal of the pre-flight
     return cfg
+
+
+def _check_machine(cfg: TrainConfig) -> None:
+    """In the job, on the machine that runs it: CUDA for ``device=cuda``, CPU cores and Ray for the collector."""
+    from prism_rl.validation import check_device
+
+    check_device(cfg.device)
+    check_collector(cfg)
 
 
 def _job(cfg: TrainConfig, run_dir: Path) -> None:
@@ -738,7 +745,7 @@ def main(argv: list[str] | None = None) -> None:
     before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
     from prism_rl.launch import hydra_app
 
-    hydra_app("prism-train", "train", _validate, _job, argv, job_name="policy")
+    hydra_app("prism-train", "train", _validate, _job, argv, job_name="policy", check_machine=_check_machine)
 
 
 if __name__ == "__main__":
