@@ -24,8 +24,20 @@ from prism_rl import keys
 
 
 def rollout(setting: str, num_envs: int, steps: int, seed: int) -> list[dict]:
-    """Random-policy episodes: one dict of ``("episode", name)`` values per finished episode."""
+    """Random-policy episodes: one dict of ``("episode", name)`` values per finished episode.
+
+    Raises:
+        ConfigError: ``num_envs`` or ``steps`` not an integer >= 1, or ``seed`` not one >= 0 (an
+            unknown ``setting`` is refused by the env).
+    """
     from prism_rl.envs import CrowdNavEnv
+    from prism_rl.validation import ConfigError
+
+    bad = [f"{name}={value!r} must be an integer >= {low}" for name, value, low in
+           (("num_envs", num_envs, 1), ("steps", steps, 1), ("seed", seed, 0))
+           if isinstance(value, bool) or not isinstance(value, int) or value < low]
+    if bad:
+        raise ConfigError("rollout: " + "; ".join(bad))
 
     env = CrowdNavEnv(num_envs=num_envs, setting=setting, seed=seed)
     gen = torch.Generator().manual_seed(seed)

@@ -109,6 +109,7 @@ class ShippedConfig:
 
     def __post_init__(self) -> None:
         self._auto_checkpoints = self.checkpoints == "auto"
+        self._auto_reference = self.reference == "auto"
         self.validate()
 
     def validate(self, prefix: str = "shipped.") -> None:
@@ -285,10 +286,13 @@ def load_config(budget: str = "default", overrides: Sequence[str] = ()) -> Quick
         merged = OmegaConf.merge(merged, OmegaConf.load(folder / f"{budget}.yaml"))
     for item in overrides:
         check("=" in item, f"override {item!r} must be key=value (e.g. demo.policy_frames=50000)")
-    try:
-        merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
-    except Exception as err:  # a malformed dotlist
-        raise ValueError(f"overrides {list(overrides)}: {err}") from None
+        try:
+            OmegaConf.from_dotlist([item])
+        except Exception as err:  # a malformed value, e.g. an unclosed list
+            reason = str(err).strip().splitlines()
+            raise ValueError(f"override {item!r}: its value is not valid YAML "
+                             f"({reason[0] if reason else type(err).__name__}; e.g. shipped.seeds=[0,1])") from None
+    merged = OmegaConf.merge(merged, OmegaConf.from_dotlist(list(overrides)))
     return from_mapping(QuickstartConfig, OmegaConf.to_container(merged, resolve=True), "quickstart")
 
 
@@ -525,6 +529,48 @@ def _run_stages(stages: Sequence[Stage], labels: Sequence[str], stream: TextIO, 
 MARKER = ".prism-quickstart"
 
 
+def check_out(cfg: QuickstartConfig) -> Path:
+    """``cfg.out`` resolved, if the quickstart may write there: missing, an empty folder, or a
+    previous quickstart's output root (:data:`MARKER`); nothing is created.
+
+    Raises:
+        FileExistsError: ``cfg.out`` exists, is not empty and was not made by the quickstart.
+        NotADirectoryError: ``cfg.out`` (or a folder above it) is a file.
+    """
+    out = Path(cfg.out).expanduser().resolve()
+    above = next((p for p in (out, *out.parents) if p.exists()), None)
+    if above is not None and not above.is_dir():
+        raise NotADirectoryError(f"out={cfg.out!r}: {above} is a file, not a folder; choose another --out")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise FileExistsError(f"out={cfg.out!r}: {out} exists, holds files and was not made by prism-rl quickstart "
+                              f"(no {MARKER}); choose another --out")
+    return out
+
+
+def preflight(cfg: QuickstartConfig, stream: TextIO = sys.stdout) -> None:
+    """Every check of what the run reads and writes, before anything is written: the output root
+    (:func:`check_out`), the shipped checkpoints and encoder, and an explicit ``shipped.reference``
+    (``auto``'s, when absent, is not printed). Without published checkpoints (``shipped.checkpoints:
+    auto`` in an installed package) part 1 is switched off with one line saying where to get them.
+
+    Raises:
+        ValueError: a missing file or a config that leaves nothing to run, naming the field.
+        FileExistsError, NotADirectoryError: from :func:`check_out`.
+    """
+    if cfg.shipped.enabled and (note := cfg.shipped.not_published()):
+        check(cfg.demo.enabled, f"{note}; demo.enabled=false: nothing to run")
+        print(note + "; running the wiring demo", file=stream, flush=True)
+        cfg.shipped.enabled = False
+    if cfg.shipped.enabled:
+        cfg.shipped.check_files()
+        ref = cfg.shipped.reference_path()
+        if ref is not None and not cfg.shipped._auto_reference:
+            check(ref.is_file(), f"shipped.reference={cfg.shipped.reference!r}: {ref} is not a file (expected a "
+                                 "table2.csv of prism-report, such as docs/results/t_interval/table2.csv; or "
+                                 "shipped.reference=null)")
+    check_out(cfg)
+
+
 def _prepare_out(cfg: QuickstartConfig, stream: TextIO) -> Path:
     """Create ``cfg.out``, or clear the parts about to rerun in a previous quickstart's output root.
 
@@ -535,10 +581,7 @@ def _prepare_out(cfg: QuickstartConfig, stream: TextIO) -> Path:
     Raises:
         FileExistsError: ``cfg.out`` exists, is not empty and was not made by the quickstart.
     """
-    out = Path(cfg.out).resolve()
-    if out.exists() and any(out.iterdir()) and not (out / MARKER).is_file():
-        raise FileExistsError(f"out={cfg.out!r}: {out} exists, holds files and was not made by prism-rl quickstart "
-                              f"(no {MARKER}); choose another --out")
+    out = check_out(cfg)
     out.mkdir(parents=True, exist_ok=True)
     (out / MARKER).write_text("output root of prism-rl quickstart: its shipped/, demo/ and logs/ are replaced on a rerun\n")
     for part, enabled in (("shipped", cfg.shipped.enabled), ("demo", cfg.demo.enabled)):
@@ -555,12 +598,7 @@ def run_quickstart(cfg: QuickstartConfig, *, stream: TextIO = sys.stdout) -> dic
     """Run part 1 (printing its Table 2) and part 2, stopping at the first failed stage with its
     command and log; return where the artefacts are. Without published checkpoints (``shipped.checkpoints:
     auto`` in an installed package) part 1 is skipped with one line saying where to get them."""
-    if cfg.shipped.enabled and (note := cfg.shipped.not_published()):
-        check(cfg.demo.enabled, f"{note}; demo.enabled=false: nothing to run")
-        print(note + "; running the wiring demo", file=stream, flush=True)
-        cfg.shipped.enabled = False
-    if cfg.shipped.enabled:
-        cfg.shipped.check_files()
+    preflight(cfg, stream)
     out = _prepare_out(cfg, stream)
     t0 = time.monotonic()
     shipped = shipped_stages(cfg) if cfg.shipped.enabled else []
@@ -614,7 +652,8 @@ def main(argv: list[str] | None = None) -> None:
                  + ([f"regime={args.regime}"] if args.regime else []))
     try:
         cfg = load_config("smoke" if args.smoke else "default", overrides)
-    except ValueError as err:
+        preflight(cfg)  # every file it reads and the output root, before anything is written
+    except (ValueError, OSError) as err:
         parser.error(str(err))
     print("[quickstart] config: " + json.dumps(asdict(cfg)), flush=True)
     run_quickstart(cfg)
