@@ -56,8 +56,11 @@ __all__ = [
     "Checker",
     "check_name",
     "coerce",
+    "normalize",
     "from_mapping",
     "unknown_fields",
+    "schema",
+    "register_schema",
 ]
 
 
@@ -293,18 +296,26 @@ class Checker:
             raise ConfigError(self.problems)
 
     # ------------------------------------------------------------------- types
-    def types(self, skip: Iterable[str] = ()) -> "Checker":
-        """Check (and convert) every field against its annotation; raises at once on any problem,
-        so the range rules that follow always see well-typed values."""
+    def types(self, skip: Iterable[str] = (), write: bool = True) -> "Checker":
+        """Check every field against its annotation; raises at once on any problem, so the range
+        rules that follow always see well-typed values.
+
+        ``write=True`` also stores the converted values (an integral float becomes an int, a list a
+        tuple): the construction-time use. ``write=False`` checks without touching the object
+        (a config's ``validate`` that must not change what it checks: :func:`normalize` converted
+        the values when the object was built)."""
         skip = set(skip)
         hints = _hints(type(self.obj))
         for f in dataclasses.fields(self.obj):
             if f.name in skip or f.name not in hints:
                 continue
             try:
-                setattr(self.obj, f.name, coerce(getattr(self.obj, f.name), hints[f.name]))
+                value = coerce(getattr(self.obj, f.name), hints[f.name])
             except _Bad as bad:
                 self.fail(f.name, str(bad))
+            else:
+                if write:
+                    setattr(self.obj, f.name, value)
         self.done()
         return self
 
@@ -360,6 +371,76 @@ class Checker:
         problem = check_name(v)
         if problem:
             self.fail(name, problem)
+
+
+def normalize(obj: Any, prefix: str = "", skip: Iterable[str] = ()) -> Any:
+    """Convert every field of the dataclass ``obj`` to its annotation (:func:`coerce`), in place, when
+    ``obj`` is built (its ``__post_init__`` or a ``from_dict``); returns ``obj``.
+
+    Raises:
+        ConfigError: listing every field whose value does not fit its annotation.
+    """
+    Checker(obj, prefix).types(skip=skip, write=True)
+    return obj
+
+
+# ============================================================================ Hydra schemas
+def schema(cls, name: str | None = None, skip: Iterable[str] = (), nested: Mapping[str, type] | None = None):
+    """A Hydra / OmegaConf structured-config schema of the config dataclass ``cls``: the same field
+    names and defaults (read from ``cls``, so each default lives in one place), every leaf typed
+    ``Any`` so the values reach the config's own checks (:class:`Checker`: ``2e8`` for an int, ``yes``
+    refused for a bool, messages naming the field) instead of OmegaConf's conversions. Mapping fields
+    stay open mappings (``Dict[str, Any]``); fields holding a config dataclass (or named in ``nested``)
+    get that dataclass's schema. ``skip`` leaves fields out.
+
+    With the schema at the top of a YAML file's defaults list, every field can be overridden without
+    ``+``, an unknown key is refused by Hydra (naming it), and ``--cfg job`` shows every field.
+    """
+    import copy
+
+    key = (cls, name, tuple(skip), tuple(sorted((nested or {}).items(), key=lambda kv: kv[0])))
+    if key in _SCHEMAS:  # one class per config: a nested schema merges into the one its parent names
+        return _SCHEMAS[key]
+    nested = dict(nested or {})
+    hints = _hints(cls)
+    fields = []
+    for f in dataclasses.fields(cls):
+        if f.name in set(skip) or not f.init:
+            continue
+        if f.default is not dataclasses.MISSING:
+            value = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            value = f.default_factory()  # type: ignore[misc]
+        else:
+            raise TypeError(f"{cls.__name__}.{f.name} has no default: a schema needs one")
+        sub = nested.get(f.name)
+        if sub is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
+            sub = type(value)
+        if sub is None and isinstance(hints.get(f.name), type) and dataclasses.is_dataclass(hints[f.name]):
+            sub = hints[f.name]
+        if sub is not None:
+            node = schema(sub)
+            fields.append((f.name, node, dataclasses.field(default_factory=node)))
+        elif isinstance(value, Mapping):
+            fields.append((f.name, typing.Dict[str, Any],
+                           dataclasses.field(default_factory=lambda v=dict(value): copy.deepcopy(v))))
+        elif isinstance(value, (list, tuple)):
+            fields.append((f.name, Any, dataclasses.field(default_factory=lambda v=list(value): copy.deepcopy(v))))
+        else:
+            fields.append((f.name, Any, dataclasses.field(default=value)))
+    _SCHEMAS[key] = dataclasses.make_dataclass(name or f"{cls.__name__}Schema", fields)
+    return _SCHEMAS[key]
+
+
+_SCHEMAS: dict[tuple, type] = {}
+
+
+def register_schema(name: str, cls, group: str | None = None, **kwargs) -> None:
+    """Store :func:`schema` of ``cls`` in Hydra's ``ConfigStore`` as ``name`` (in ``group``), so a YAML
+    file names it first in its defaults list (``defaults: [<name>, ...]``). Idempotent."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name=name, group=group, node=schema(cls, **kwargs), provider="prism_rl")
 
 
 _BAD_NAME = re.compile(r"[/\\\x00]")

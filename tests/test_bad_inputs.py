@@ -216,7 +216,7 @@ TRAIN_CASES = [
     (["+env.box_side_min=3", "+env.box_side_max=1"], "env.box_side_min=3.0 must be <= box_side_max=1.0"),
     (["+env.goal_tolerance=100"], "env.goal_tolerance=100.0 must be < the smallest goal_distance=5.0"),
     (["+env.lidar_rays=10"], "env.lidar_rays=10 is too few rays for the policy's LiDAR Conv1d stack"),
-    (["+policy.lidar_rays=90"], "policy.lidar_rays=90 differs from env.lidar_rays=180"),
+    (["policy.lidar_rays=90"], "policy.lidar_rays=90 differs from env.lidar_rays=180"),
     (["+env.action_space=continuous"], "policy.action_head='discrete' needs env.action_space='discrete'"),
     (["+env.lidar_beams=3"], "env: unknown env option(s) ['lidar_beams']"),
     (["policy.gru_hidden=0"], "policy.gru_hidden=0 must be an integer > 0"),

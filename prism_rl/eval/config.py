@@ -1,7 +1,10 @@
-"""Typed schemas of evaluation, statistics and reporting (twins of ``conf/evaluate.yaml``).
+"""Typed configs of evaluation, statistics and reporting.
 
-Every number the evaluation code reads lives here, with its meaning; :meth:`EvaluateConfig.from_dict`
-validates a (Hydra) mapping before any work and names the offending field and the allowed values.
+Every number the evaluation code reads lives here, with its default and its meaning;
+:class:`EvaluateConfig` is the schema ``evaluate_schema`` in Hydra's ``ConfigStore``, which
+``conf/evaluate.yaml`` names first in its defaults list (the file holds only what differs).
+:meth:`EvaluateConfig.from_dict` validates a (Hydra) mapping before any work and names the offending
+field and the allowed values; validation changes nothing.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from prism_rl.loggers import LOGGERS
-from prism_rl.validation import Checker, ConfigError, UnknownFieldError, check_name, from_mapping
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, check_name, from_mapping, normalize
 from prism_rl.models.height import VARIANTS
 
 __all__ = [
@@ -23,6 +26,7 @@ __all__ = [
     "ABLATIONS",
     "CI_METHODS",
     "HELPER_KEYS",
+    "TRAIN_DIRS",
     "AblationConfig",
     "GoalPolicyConfig",
     "RenderConfig",
@@ -31,6 +35,7 @@ __all__ = [
     "EvaluateConfig",
     "check",
     "from_mapping",
+    "register_schemas",
 ]
 
 #: Policies restored from a ``prism-train`` checkpoint (``variant`` in ``conf/evaluate.yaml``).
@@ -41,8 +46,11 @@ BASELINE_POLICIES = ("random", "goal")
 POLICY_SOURCES = CHECKPOINT_VARIANTS + BASELINE_POLICIES
 #: Closed-loop ablations of PRISM's inputs, applied after the PRISM transforms (policy=prism only).
 ABLATIONS = ("none", "alpha_removed", "z_shuffled", "z_zeroed")
-#: Keys of ``conf/evaluate.yaml`` that only build paths (Hydra interpolation inputs), not read here.
-HELPER_KEYS = ("hydra", "job_name", "sweep_name", "train_dir", "train_setting", "outputs")
+#: Keys of a composed ``conf/evaluate.yaml`` that are no :class:`EvaluateConfig` field (Hydra's own node).
+HELPER_KEYS = ("hydra",)
+#: where ``prism-train`` writes a run (``conf/train.yaml``'s ``hydra.run.dir`` and ``hydra.sweep.dir``): a
+#: single run under the first, a multirun under the second; ``train_dir: null`` looks in both
+TRAIN_DIRS = ("outputs/policy", "outputs/policy_multirun")
 #: Confidence-interval methods across training seeds (see :mod:`prism_rl.eval.stats`).
 CI_METHODS = ("hierarchical", "t")
 
@@ -69,11 +77,14 @@ class AblationConfig:
     z_value: float = 0.0
     shuffle_seed: int = 0
 
+    _PREFIX = "ablation."
+
     def __post_init__(self) -> None:
+        normalize(self, self._PREFIX)
         self.validate()
 
     def validate(self, prefix: str = "ablation.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.nonnegative("shuffle_seed")
         c.done()
 
@@ -93,11 +104,14 @@ class GoalPolicyConfig:
     speed_cos_power: float = 2.0
     tolerance_fraction: float = 0.5
 
+    _PREFIX = "goal_policy."
+
     def __post_init__(self) -> None:
+        normalize(self, self._PREFIX)
         self.validate()
 
     def validate(self, prefix: str = "goal_policy.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.positive("heading_gain", "speed_cos_power", "tolerance_fraction")
         c.done()
 
@@ -136,11 +150,14 @@ class RenderConfig:
     gif: bool = True
     tensorboard: bool = True
 
+    _PREFIX = "render."
+
     def __post_init__(self) -> None:
+        normalize(self, self._PREFIX)
         self.validate()
 
     def validate(self, prefix: str = "render.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         for name in ("episodes", "every", "width", "height", "dpi"):
             c.at_least(name, 1)
         c.nonnegative("legend_height")
@@ -166,11 +183,14 @@ class CIConfig:
     bootstrap: int = 2000
     seed: int = 0
 
+    _PREFIX = "ci."
+
     def __post_init__(self) -> None:
+        normalize(self, self._PREFIX)
         self.validate()
 
     def validate(self, prefix: str = "ci.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.in_range("level", 0.0, 1.0, lo_open=True, hi_open=True)
         c.one_of("method", CI_METHODS)
         c.at_least("bootstrap", 2)
@@ -212,10 +232,11 @@ class ReportConfig:
     def __post_init__(self) -> None:
         if isinstance(self.ci, Mapping):
             self.ci = from_mapping(CIConfig, self.ci, "ci")
+        normalize(self, skip=("ci",))
         self.validate()
 
     def validate(self, prefix: str = "") -> None:
-        c = Checker(self, prefix).types(skip=("ci",))
+        c = Checker(self, prefix).types(skip=("ci",), write=False)
         c.in_range("decimals", 0, 6)
         c.require(all(isinstance(pair, (list, tuple)) and len(pair) == 2 and all(isinstance(p, str) for p in pair)
                       for pair in self.differences), "differences", "must be a list of method-label pairs [a, b]")
@@ -238,8 +259,9 @@ class EvaluateConfig:
             (reference policies, no checkpoint).
         seed: the training seed of the checkpoint (a label of the records, checked against the
             checkpoint's own config); ignored by the reference policies except as a label.
-        checkpoint: path of a ``prism-train`` checkpoint (``checkpoints/final.pt``); required for the
-            checkpoint variants.
+        checkpoint: path of a ``prism-train`` checkpoint (``checkpoints/final.pt``) for the checkpoint
+            variants; null: ``checkpoint_template`` when set, else ``prism-train``'s
+            ``<train_dir>/<train_run>/checkpoints/final.pt`` (:meth:`checkpoint_candidates`).
         encoder_checkpoint: replaces the encoder path recorded in a ``prism`` checkpoint (moved files);
             the encoder's weight digest must still match the one the policy was trained with.
         ablation: ``none`` | ``alpha_removed`` | ``z_shuffled`` | ``z_zeroed`` (``prism`` only).
@@ -253,8 +275,17 @@ class EvaluateConfig:
         env: the ``env`` group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides; for a
             checkpoint, the training env's other overrides are kept (the eval file's keys win).
         checkpoint_template: the checkpoint path used when ``checkpoint`` is null for a checkpoint
-            variant (``conf/evaluate.yaml`` builds it from ``train_dir``, ``variant``, ``train_setting``
-            and ``seed``, matching ``prism-train``'s run names).
+            variant, usually an interpolation (``${train_dir}/${variant}_seed${seed}/checkpoints/final.pt``);
+            null: ``<train_dir>/<train_run>/checkpoints/final.pt``.
+        train_dir: the folder holding ``prism-train``'s run directories; null (default): both of
+            :data:`TRAIN_DIRS`, ``outputs/policy`` (a single run) and ``outputs/policy_multirun`` (a
+            multirun), whichever holds the run (both holding different checkpoints is refused, naming
+            ``checkpoint=``).
+        train_setting: the setting the policies were trained in (part of ``prism-train``'s run name).
+        train_run: the run directory's name; null: ``prism-train``'s default run name,
+            ``<variant>_<train_setting>[_<regime>]_seed<seed>`` (the regime of ``env``).
+        outputs, sweep_name, job_name: the job directory is ``<outputs>/<sweep_name>/<job_name>``
+            (``conf/evaluate.yaml`` builds the two names; both must be plain names).
         render: write videos of the first ``render_options.episodes`` evaluation episodes.
         goal_policy, ablation_options, render_options: see their classes.
         tensorboard: write the summary (and videos) to ``<job dir>/tb`` (what ``logger: null`` reads).
@@ -291,36 +322,85 @@ class EvaluateConfig:
     logger: str | None = None
     num_threads: int | None = 1
     overwrite: bool = False
+    train_dir: str | None = None
+    train_setting: str = "train"
+    train_run: str | None = None
+    outputs: str = "outputs/eval"
+    sweep_name: str = "table2"
+    job_name: str = "job"
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "EvaluateConfig":
-        """Validate a mapping (e.g. the resolved Hydra config; its path-building helper keys
-        :data:`HELPER_KEYS` are ignored)."""
-        values = dict(values)
-        c = Checker(None)
-        for name in ("sweep_name", "job_name"):  # they become directory names
-            if name in values:
-                problem = check_name(values[name])
-                if problem:
-                    c.fail(name, problem, values[name])
-        c.done()
-        values = {k: v for k, v in values.items() if k not in HELPER_KEYS}
+        """Build and validate a mapping (e.g. the resolved Hydra config, whose ``hydra`` node is
+        ignored); the returned config's ``checkpoint`` is the file found (:meth:`checkpoint_path`)."""
+        values = {k: v for k, v in dict(values).items() if k not in HELPER_KEYS}
         nested = {"goal_policy": GoalPolicyConfig, "ablation_options": AblationConfig, "render_options": RenderConfig}
         for name, klass in nested.items():
             if name in values and not isinstance(values[name], klass):
                 if not isinstance(values[name], Mapping):
                     raise ConfigError(f"{name}={values[name]!r} must be a mapping of {klass.__name__} fields")
                 values[name] = from_mapping(klass, values[name], name)
-        cfg = from_mapping(cls, values, "evaluate")
+        cfg = normalize(from_mapping(cls, values, "evaluate"), skip=tuple(nested))
         cfg.validate()
+        if cfg.variant in CHECKPOINT_VARIANTS and cfg.checkpoint is None:
+            import dataclasses
+
+            cfg = dataclasses.replace(cfg, checkpoint=cfg.checkpoint_path())
         return cfg
+
+    def checkpoint_candidates(self) -> list[tuple[str, str]]:
+        """``(path, what)`` of every file the checkpoint may be, in order: ``checkpoint``, else
+        ``checkpoint_template``, else ``<train_dir>/<train_run>/checkpoints/final.pt`` for ``train_dir``
+        or, when it is null, for each of :data:`TRAIN_DIRS` (a single run first, then a multirun)."""
+        from prism_rl import regime_tag
+
+        if self.checkpoint is not None:
+            return [(str(self.checkpoint), "checkpoint")]
+        if self.checkpoint_template:
+            return [(str(self.checkpoint_template), "checkpoint_template")]
+        run = self.train_run or (f"{self.variant}_{regime_tag(self.train_setting, dict(self.env).get('regime'))}"
+                                 f"_seed{self.seed}")
+        if self.train_dir:
+            return [(str(Path(self.train_dir) / run / "checkpoints" / "final.pt"), "train_dir")]
+        return [(str(Path(d) / run / "checkpoints" / "final.pt"), what)
+                for d, what in zip(TRAIN_DIRS, ("a single run", "a multirun"))]
+
+    def checkpoint_problem(self) -> str | None:
+        """Why no checkpoint can be chosen (``checkpoint=...`` message tail), or None."""
+        from prism_rl.io import file_sha256
+
+        candidates = self.checkpoint_candidates()
+        found = [(p, what) for p, what in candidates if Path(p).is_file()]
+        if len(candidates) == 1:
+            return None if found else f"{candidates[0][0]!r}: no such file"
+        if not found:
+            return (f"None but variant={self.variant} needs checkpoint=<path of a prism-train checkpoint>: "
+                    f"prism-train's run is neither at {candidates[0][0]} ({candidates[0][1]}) nor at "
+                    f"{candidates[1][0]} ({candidates[1][1]}); pass checkpoint=<path> or train_dir=<folder of the run> "
+                    f"(reference policies without one: {', '.join(BASELINE_POLICIES)})")
+        if len(found) > 1 and len({file_sha256(p) for p, _ in found}) > 1:
+            return (f"None is ambiguous: both {found[0][0]} ({found[0][1]}) and {found[1][0]} ({found[1][1]}) hold a "
+                    f"checkpoint of this run, and they differ; pass checkpoint=<one of them>")
+        return None
+
+    def checkpoint_path(self) -> str | None:
+        """The checkpoint this config evaluates (None for the reference policies); ``ConfigError`` when
+        there is none or the choice is ambiguous (:meth:`checkpoint_problem`)."""
+        if self.variant not in CHECKPOINT_VARIANTS:
+            return None
+        problem = self.checkpoint_problem()
+        if problem is not None:
+            raise ConfigError(f"checkpoint={problem}")
+        return next(p for p, _ in self.checkpoint_candidates() if Path(p).is_file())
 
     def validate(self) -> "EvaluateConfig":
         """Every field, the env (as :class:`~prism_rl.sim.SimConfig`) and the files it names; one
         :class:`~prism_rl.validation.ConfigError` lists every problem."""
         from prism_rl.sim import env_config
 
-        c = Checker(self).types(skip=("goal_policy", "ablation_options", "render_options"))
+        c = Checker(self).types(skip=("goal_policy", "ablation_options", "render_options"), write=False)
+        for name in ("sweep_name", "job_name"):  # they become directory names
+            c.name(name)
         c.one_of("variant", POLICY_SOURCES)
         c.one_of("ablation", ABLATIONS)
         if c.ok("variant", "ablation") and self.ablation != "none" and self.variant != "prism":
@@ -341,13 +421,9 @@ class EvaluateConfig:
             except ConfigError as err:
                 c.add(err)
         if self.variant in CHECKPOINT_VARIANTS:
-            if self.checkpoint is None and self.checkpoint_template:
-                self.checkpoint = str(self.checkpoint_template)
-            if self.checkpoint is None:
-                c.fail("checkpoint", f"but variant={self.variant} needs checkpoint=<path of a prism-train checkpoint> "
-                                     f"(reference policies without one: {', '.join(BASELINE_POLICIES)})")
-            else:
-                c.require(Path(self.checkpoint).is_file(), "checkpoint", ": no such file")
+            problem = self.checkpoint_problem()
+            if problem is not None:
+                c.problems.append(f"checkpoint={problem}")
         elif c.ok("variant"):
             c.require(self.checkpoint is None, "checkpoint",
                       f"given, but variant={self.variant} is a reference policy and takes no checkpoint")
@@ -371,3 +447,17 @@ class EvaluateConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def register_schemas() -> None:
+    """Store ``evaluate_schema`` (:class:`EvaluateConfig`) in Hydra's ``ConfigStore``: the first entry of
+    ``conf/evaluate.yaml``'s defaults list. Done when this module is imported (Hydra installed)."""
+    from prism_rl.validation import register_schema
+
+    register_schema("evaluate_schema", EvaluateConfig)
+
+
+try:
+    register_schemas()
+except ImportError:  # no Hydra (the core install): nothing composes conf/ then
+    pass

@@ -149,17 +149,36 @@ def reference_policy(variant: str, env_cfg: Mapping[str, Any], *, device: str = 
 
 
 # ======================================================================= checkpoint adapter
+@dataclass(frozen=True)
+class _EnvRecipe:
+    """What :func:`prism_rl.train.rollout.build_env` reads of a training config, rebuilt from a
+    checkpoint's ``evaluation`` record: the env mapping, the device, the PRISM transforms' options
+    and the policy variant."""
+
+    env: dict
+    device: str
+    prism: dict
+    policy: Any
+
+
+@dataclass(frozen=True)
+class _Variant:
+    variant: str
+
+
 def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: str = "cpu", eval_seed: int = 0,
                            encoder_checkpoint: str | None = None) -> PolicyBundle:
     """Rebuild a ``prism-train`` checkpoint's actor and its env for evaluation.
 
-    Adapter over :mod:`prism_rl.train` (``load_policy``, ``TrainConfig``, ``build_env``): the
-    network comes from the checkpoint's signature config and weights (``torch.load(weights_only=True)``
-    there), the env from the checkpoint's training config with ``env`` replaced by
-    :func:`merge_env_config` and the base env built over the evaluation scenarios. For ``prism``
-    the frozen encoder is reloaded (from ``encoder_checkpoint`` when given) and its weight digest
-    must equal the one the checkpoint was trained with; an untrained smoke-test encoder is rebuilt
-    from the training seed exactly as the trainer built it.
+    Adapter over :mod:`prism_rl.train` (``load_policy``, ``build_env``): the network comes from the
+    checkpoint's signature config and weights (``torch.load(weights_only=True)`` there), its env
+    wrapper from the checkpoint's ``evaluation`` record (variant, env mapping, PRISM transforms'
+    options, encoder: :meth:`prism_rl.train.ppo.PolicyTrainer.evaluation_record`), with ``env``
+    replaced by :func:`merge_env_config` and the base env built over the evaluation scenarios. A
+    checkpoint without that record (``docs/results*/checkpoints/``) is read through its training
+    config instead (:func:`_legacy_recipe`). For ``prism`` the frozen encoder is reloaded (from
+    ``encoder_checkpoint`` when given) and its weight digest must equal the one the checkpoint was
+    trained with; an untrained smoke-test encoder comes from the record's weights.
 
     Raises:
         ValueError: the checkpoint's variant is not a checkpoint variant, or the encoder differs.
@@ -167,28 +186,32 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
     """
     from prism_rl.sim import config_from_mapping
     from prism_rl.train.checkpoint import encoder_signature, load_policy, load_policy_checkpoint
-    from prism_rl.train.config import TrainConfig
-    from prism_rl.train.rollout import build_env, load_frozen_encoder
+    from prism_rl.train.rollout import build_env
 
     payload = load_policy_checkpoint(path, "cpu")
     signature = payload["signature"]
     variant = signature.get("variant")
     if variant not in CHECKPOINT_VARIANTS:
         raise ValueError(f"checkpoint {path}: variant {variant!r} unknown; allowed: {', '.join(CHECKPOINT_VARIANTS)}")
-    config = dict(payload["config"])
-    env_cfg = merge_env_config(config.get("env"), eval_env)
-    config.update(env=env_cfg, device=device, resume=False, logger="none", progress=False)
-    if encoder_checkpoint is not None:
-        config["encoder"] = {**dict(config.get("encoder") or {}), "checkpoint": str(encoder_checkpoint)}
-    rays = config_from_mapping(env_cfg, "env.").lidar_rays
+    record = payload.get("evaluation")
+    train_env = dict((record or {}).get("env") or payload["config"].get("env") or {})
+    env_cfg = merge_env_config(train_env, eval_env)
+    sim = config_from_mapping(env_cfg, "env.")
+    rays = sim.lidar_rays
+    head = signature.get("config", {}).get("action_head")
+    if head is not None and head != sim.action_space:
+        raise ConfigError(f"env.action_space={sim.action_space!r} but the policy in checkpoint {path} has a {head!r} "
+                          f"action head; evaluate it with env.action_space={head!r}")
     trained_rays = signature.get("config", {}).get("lidar_rays")
     if trained_rays is not None and trained_rays != rays:
         raise ConfigError(f"env.lidar_rays={rays} but the policy in checkpoint {path} reads {trained_rays} LiDAR rays "
                           f"(it was trained with env.lidar_rays={trained_rays}); evaluate it with that value")
-    try:
-        cfg = TrainConfig.from_dict(config)
-    except ConfigError as err:  # the evaluation env (merged into the training config) does not fit
-        raise ConfigError([f"checkpoint {path} with env {env_cfg}: {p}" for p in err.problems]) from None
+    if record is not None:
+        recipe, encoder, train_seed, train_eval_seed, encoder_path = _recorded_recipe(
+            record, env_cfg, device, encoder_checkpoint, path)
+    else:
+        recipe, encoder, train_seed, train_eval_seed, encoder_path = _legacy_recipe(
+            payload, env_cfg, device, encoder_checkpoint, path)
 
     probe = _crowd_env_factory(env_cfg, "cpu", eval_seed)(1, None)
     action_spec = probe.action_spec_unbatched
@@ -196,20 +219,13 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
     net, _ = load_policy(path, map_location="cpu", action_spec=action_spec)
     net = net.to(device).eval()
 
-    encoder = None
     if variant == "prism":
-        rng_state = torch.get_rng_state()
-        try:
-            torch.manual_seed(cfg.seed)  # an untrained encoder is drawn right after this in the trainer
-            encoder = load_frozen_encoder(cfg.encoder, device)
-        finally:
-            torch.set_rng_state(rng_state)
         saved = signature.get("encoder")
         current = encoder_signature(encoder)
         if saved is not None and saved.get("sha256") != current.get("sha256"):
             raise ValueError(
                 f"checkpoint {path} was trained with encoder weights sha256 {saved.get('sha256')[:12]}..., "
-                f"the encoder loaded from {cfg.encoder.checkpoint!r} has {current.get('sha256')[:12]}...: "
+                f"the encoder loaded from {encoder_path!r} has {current.get('sha256')[:12]}...: "
                 "pass encoder_checkpoint=<the encoder this policy was trained with>")
 
     base_factory = _crowd_env_factory(env_cfg, device, eval_seed)
@@ -218,11 +234,68 @@ def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: st
         def factory(n, seed, dev, env_mapping):
             return base_factory(n, scenarios, privileged=bool(env_mapping.get("privileged", False)))
 
-        return build_env(cfg, num_envs, eval_seed, net, encoder, factory)
+        return build_env(recipe, num_envs, eval_seed, net, encoder, factory)
 
     counters = payload.get("counters", {})
     info = {"checkpoint": str(path), "frames": int(counters.get("frames", 0)),
-            "updates": int(counters.get("updates", 0)), "train_eval_seed": int(cfg.eval.seed),
-            "train_setting": dict(payload["config"].get("env") or {}).get("setting"),
-            "train_env": dict(payload["config"].get("env") or {})}
-    return PolicyBundle(net.actor, make_env, variant, int(cfg.seed), info)
+            "updates": int(counters.get("updates", 0)), "train_eval_seed": int(train_eval_seed),
+            "train_setting": train_env.get("setting"), "train_env": train_env}
+    return PolicyBundle(net.actor, make_env, variant, int(train_seed), info)
+
+
+def _recorded_recipe(record: Mapping[str, Any], env_cfg: dict, device: str, encoder_checkpoint: str | None, path):
+    """``(recipe, encoder, train seed, train eval seed, encoder path)`` from a checkpoint's ``evaluation`` record."""
+    from prism_rl.train.rollout import load_frozen_encoder
+
+    try:
+        variant, seed, train_eval_seed = str(record["variant"]), int(record["seed"]), int(record["eval_seed"])
+        prism = dict(record.get("prism") or {})
+        enc = record.get("encoder")
+    except (KeyError, TypeError, ValueError) as err:
+        from prism_rl.train.checkpoint import CheckpointError
+
+        raise CheckpointError(f"refusing to load {path}: malformed 'evaluation' entry ({err})") from err
+    encoder, encoder_path = None, None
+    if variant == "prism":
+        from prism_rl.train.config import EncoderRef
+
+        enc = dict(enc or {})
+        encoder_path = str(encoder_checkpoint) if encoder_checkpoint is not None else enc.get("checkpoint")
+        if encoder_path is None and isinstance(enc.get("state_dict"), Mapping):  # an untrained smoke-test encoder
+            from prism_rl.models import PrismEncoder, PrismEncoderConfig
+
+            encoder = PrismEncoder(PrismEncoderConfig(**dict(enc.get("config") or {})))
+            encoder.load_state_dict(enc["state_dict"])
+            encoder.eval().requires_grad_(False)
+            encoder = encoder.to(device)
+        else:
+            ref = EncoderRef(checkpoint=encoder_path, untrained=bool(enc.get("untrained", False)),
+                             config=dict(enc.get("config") or {}))
+            encoder = load_frozen_encoder(ref, device)
+    return _EnvRecipe(env_cfg, device, prism, _Variant(variant)), encoder, seed, train_eval_seed, encoder_path
+
+
+def _legacy_recipe(payload: Mapping[str, Any], env_cfg: dict, device: str, encoder_checkpoint: str | None, path):
+    """The same for a checkpoint without an ``evaluation`` record (written before checkpoints held one,
+    e.g. ``docs/results*/checkpoints/``): its training config is validated as a ``TrainConfig`` and an
+    untrained encoder is drawn from the training seed exactly as the trainer drew it."""
+    from prism_rl.train.config import TrainConfig
+    from prism_rl.train.rollout import load_frozen_encoder
+
+    config = dict(payload["config"])
+    config.update(env=env_cfg, device=device, resume=False, logger="none", progress=False)
+    if encoder_checkpoint is not None:
+        config["encoder"] = {**dict(config.get("encoder") or {}), "checkpoint": str(encoder_checkpoint)}
+    try:
+        cfg = TrainConfig.from_dict(config)
+    except ConfigError as err:  # the evaluation env (merged into the training config) does not fit
+        raise ConfigError([f"checkpoint {path} with env {env_cfg}: {p}" for p in err.problems]) from None
+    encoder = None
+    if cfg.policy.variant == "prism":
+        rng_state = torch.get_rng_state()
+        try:
+            torch.manual_seed(cfg.seed)  # an untrained encoder is drawn right after this in the trainer
+            encoder = load_frozen_encoder(cfg.encoder, device)
+        finally:
+            torch.set_rng_state(rng_state)
+    return cfg, encoder, cfg.seed, cfg.eval.seed, cfg.encoder.checkpoint

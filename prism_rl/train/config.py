@@ -1,9 +1,17 @@
 """``prism-train``'s configs: what ``conf/train.yaml`` and its ``env`` / ``policy`` / ``ppo`` groups mean.
 
-:class:`TrainConfig` (with :class:`PPOConfig`, :class:`EvalConfig`, :class:`EncoderRef`) validates a
-resolved Hydra mapping before any work is done; every error names the field, the value and the
-allowed values. :func:`compose_config` composes ``conf/train.yaml`` with overrides outside Hydra's
-entry point (benchmarks, tests).
+The dataclasses here hold every default: :class:`TrainConfig` (with :class:`PPOConfig`,
+:class:`PeriodicEvalConfig`, :class:`EncoderRef` and :class:`~prism_rl.models.height.HeightConfig`)
+is registered in Hydra's ``ConfigStore`` as the schema ``train_schema`` (``ppo/schema`` and
+``policy/schema`` for the groups), which ``conf/train.yaml`` names first in its defaults list; the
+YAML files hold only what differs from these defaults. ``prism-train --cfg job`` shows every field.
+
+:meth:`TrainConfig.from_dict` builds and validates a resolved Hydra mapping before any work is done;
+every error names the field, the value and the allowed values, and validation never changes the
+config it checks. What follows from a config (the LiDAR size, the style dimension, the simulator
+config) is :func:`resolve`'s :class:`ResolvedTrainConfig`, which the trainer reads.
+:func:`compose_config` composes ``conf/train.yaml`` with overrides outside Hydra's entry point
+(benchmarks, tests).
 """
 
 from __future__ import annotations
@@ -20,9 +28,10 @@ import torch
 from prism_rl import config_dir, register_resolvers
 from prism_rl.loggers import LOGGERS
 from prism_rl.models.height import HeightConfig, min_lidar_rays
-from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping, normalize, register_schema
 
-__all__ = ["PPOConfig", "EvalConfig", "EncoderRef", "TrainConfig", "compose_config", "LR_SCHEDULES",
+__all__ = ["PPOConfig", "PeriodicEvalConfig", "EvalConfig", "EncoderRef", "TrainConfig", "ResolvedTrainConfig",
+           "resolve", "compose_config", "register_schemas", "LR_SCHEDULES",
            "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "TIME_LIMITS", "COLLECTORS", "RESUME_MODES"]
 
 LR_SCHEDULES = ("linear", "constant")
@@ -91,10 +100,11 @@ class PPOConfig:
     reward_scaling: bool = False
 
     def __post_init__(self) -> None:
+        normalize(self, "ppo.")
         self.validate()
 
     def validate(self, prefix: str = "ppo.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         for name in ("num_envs", "rollout_steps", "epochs", "minibatches"):
             c.at_least(name, 1)
         c.positive("lr", "adam_eps", "clip_epsilon", "critic_coeff", "max_grad_norm")
@@ -117,8 +127,8 @@ class PPOConfig:
 
 
 @dataclass
-class EvalConfig:
-    """Periodic evaluation on held-out seeds (deterministic actions, one episode per eval env).
+class PeriodicEvalConfig:
+    """``eval``: periodic evaluation during training on held-out seeds (deterministic actions, one episode per eval env).
 
     Attributes:
         every: evaluate every this many updates (0: never; the final evaluation runs if > 0).
@@ -142,15 +152,20 @@ class EvalConfig:
     video_size: int = 128
 
     def __post_init__(self) -> None:
+        normalize(self, "eval.")
         self.validate()
 
     def validate(self, prefix: str = "eval.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.nonnegative("every", "seed", "video_every")
         c.at_least("episodes", 1)
         c.at_least("max_steps", 1)
         c.at_least("video_size", 16)
         c.done()
+
+
+#: the name this class had (``TrainConfig.eval``); phase 1's is :class:`prism_rl.train.encoder_config.EncoderEvalConfig`
+EvalConfig = PeriodicEvalConfig
 
 
 _RAY_HOST_PORT = re.compile(r"(?P<host>[A-Za-z0-9](?:[A-Za-z0-9.\-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\]):(?P<port>\d{1,5})")
@@ -202,12 +217,13 @@ class EncoderRef:
     config: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        normalize(self, "encoder.")
         self.validate()
 
     def validate(self, prefix: str = "encoder.") -> None:
         from prism_rl.models import PrismEncoderConfig
 
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         try:
             from_mapping(PrismEncoderConfig, self.config, f"{prefix}config")
         except (ValueError, TypeError) as err:
@@ -263,9 +279,9 @@ class TrainConfig:
         env: the env group: ``setting`` plus :class:`prism_rl.sim.SimConfig` overrides (validated
             as a ``SimConfig``).
         policy: the network (:class:`~prism_rl.models.height.HeightConfig`). Its input sizes come from
-            the env and the encoder, not from a second setting: ``policy.lidar_rays`` is set from
-            ``env.lidar_rays`` here (a different value given explicitly is refused) and
-            ``policy.style_dim`` from the encoder by the trainer.
+            the env and the encoder, not from a second setting: :func:`resolve` takes
+            ``policy.lidar_rays`` from ``env.lidar_rays`` (a different value given explicitly is
+            refused) and ``policy.style_dim`` from the encoder; this config keeps what was given.
         prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`. The training and
             evaluation envs default to ``history_output="when_encoding"`` (the policy reads ``z`` and
             ``alpha`` only; they are the same either way).
@@ -292,15 +308,16 @@ class TrainConfig:
     env: dict = field(default_factory=lambda: {"setting": "train"})
     policy: HeightConfig = field(default_factory=HeightConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+    eval: PeriodicEvalConfig = field(default_factory=PeriodicEvalConfig)
     encoder: EncoderRef = field(default_factory=EncoderRef)
     prism: dict = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
-        """Validate a (Hydra) mapping as a whole; every error names the field and the allowed values."""
+        """Build and validate a (Hydra) mapping as a whole; every error names the field and the allowed
+        values. The values are converted to their annotations here (``2e8`` frames become an int)."""
         values = {k: v for k, v in dict(values).items() if k != "hydra"}
-        nested = {"policy": HeightConfig, "ppo": PPOConfig, "eval": EvalConfig, "encoder": EncoderRef}
+        nested = {"policy": HeightConfig, "ppo": PPOConfig, "eval": PeriodicEvalConfig, "encoder": EncoderRef}
         problems = []
         for name, klass in nested.items():
             if name not in values:
@@ -316,17 +333,22 @@ class TrainConfig:
                 problems.extend(err.problems)
         if problems:
             raise ConfigError(problems)
-        cfg = from_mapping(cls, values, "train")
+        cfg = normalize(from_mapping(cls, values, "train"), skip=tuple(nested))
         cfg.validate()
         return cfg
 
     def validate(self) -> None:
         """Every field, the nested configs, the env (as a :class:`~prism_rl.sim.SimConfig`), the PRISM
         transform options and the rules between them; one :class:`~prism_rl.validation.ConfigError`
-        lists every problem."""
+        lists every problem. Nothing is changed: what follows from the config is :func:`resolve`'s.
+        What depends on the machine that runs the job (CUDA) is checked there, by the trainer."""
+        self._check()
+
+    def _check(self):
+        """:meth:`validate`; returns the env's :class:`~prism_rl.sim.SimConfig`."""
         from prism_rl.sim import env_config
 
-        c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder"))
+        c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder"), write=False)
         for name in ("policy", "ppo", "eval", "encoder"):
             c.nested(name)
         c.nonnegative("seed", "torch_threads", "learner_threads")
@@ -344,9 +366,8 @@ class TrainConfig:
                   "ray_connect_timeout", "must be a number of seconds > 0")
         c.one_of("logger", LOGGERS)
         c.name("run_name")
-        if c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
-                     "unknown; allowed: cpu, cuda, cuda:<index>") and self.device != "cpu":
-            c.require(torch.cuda.is_available(), "device", "but torch.cuda.is_available() is False")
+        c.require(self.device == "cpu" or re.fullmatch(r"cuda(:\d+)?", self.device) is not None, "device",
+                  "unknown; allowed: cpu, cuda, cuda:<index>")
         sim = None
         if c.require("setting" in self.env, "env", "must be a mapping with a 'setting' entry"):
             try:
@@ -394,11 +415,10 @@ class TrainConfig:
             c.fail("env.lidar_rays", f"is too few rays for the policy's LiDAR Conv1d stack (policy.lidar_kernels="
                    f"{list(self.policy.lidar_kernels)}, policy.lidar_strides={list(self.policy.lidar_strides)}): "
                    f"needs >= {need}", sim.lidar_rays)
-        else:
-            self.policy.lidar_rays = sim.lidar_rays
         if self.policy.variant == "prism":
             self._check_prism_options(c)
         c.done()
+        return sim
 
     def _check_prism_options(self, c: Checker) -> None:
         """``prism``: known keyword arguments of ``prism_transforms`` with values its transforms accept
@@ -424,6 +444,72 @@ class TrainConfig:
         out = asdict(self)
         out["policy"] = self.policy.to_dict()
         return out
+
+
+@dataclass(frozen=True)
+class ResolvedTrainConfig:
+    """What a validated :class:`TrainConfig` implies, computed once (:func:`resolve`) and read by the
+    trainer; the user's config (``config``) is left as it was given.
+
+    Attributes:
+        config: the validated config.
+        sim: the env mapping as a :class:`~prism_rl.sim.SimConfig` (setting, regime and overrides applied).
+        policy: the network's config with its input sizes filled in: ``lidar_rays`` (the env's
+            LiDAR) and ``style_dim`` (the encoder's output size, ``policy=prism``).
+    """
+
+    config: TrainConfig
+    sim: Any
+    policy: HeightConfig
+
+    @property
+    def lidar_rays(self) -> int:
+        return self.policy.lidar_rays
+
+    @property
+    def style_dim(self) -> int:
+        return self.policy.style_dim
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a run records it (``config.json``, the checkpoint's ``config``): the user's
+        values with the network's derived sizes."""
+        out = self.config.to_dict()
+        out["policy"] = self.policy.to_dict()
+        return out
+
+
+def resolve(cfg: TrainConfig, *, lidar_rays: int | None = None, style_dim: int | None = None) -> ResolvedTrainConfig:
+    """What follows from a validated ``cfg`` (:class:`ResolvedTrainConfig`), computed without changing it
+    and without validating it again (:meth:`TrainConfig.from_dict` did, once).
+
+    Args:
+        cfg: the validated config.
+        lidar_rays: the LiDAR size of the env actually built (default: ``env.lidar_rays``).
+        style_dim: the style size ``D`` of the encoder actually loaded (default: ``policy.style_dim``).
+    """
+    import dataclasses
+
+    from prism_rl.sim import env_config
+
+    sim = env_config(cfg.env, "env.")
+    policy = dataclasses.replace(cfg.policy, lidar_rays=int(sim.lidar_rays if lidar_rays is None else lidar_rays),
+                                 style_dim=int(cfg.policy.style_dim if style_dim is None else style_dim))
+    return ResolvedTrainConfig(cfg, sim, policy)
+
+
+def register_schemas() -> None:
+    """Store the schemas of ``conf/train.yaml`` in Hydra's ``ConfigStore``: ``train_schema``
+    (:class:`TrainConfig`), ``ppo/schema`` (:class:`PPOConfig`) and ``policy/schema``
+    (:class:`~prism_rl.models.height.HeightConfig`). Done when this module is imported (Hydra installed)."""
+    register_schema("train_schema", TrainConfig)
+    register_schema("schema", PPOConfig, group="ppo")
+    register_schema("schema", HeightConfig, group="policy")
+
+
+try:
+    register_schemas()
+except ImportError:  # no Hydra (the core install): nothing composes conf/ then
+    pass
 
 
 def compose_config(overrides: list[str] | tuple[str, ...] = ()) -> TrainConfig:

@@ -53,9 +53,9 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 import math
 import os
-import random
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -67,7 +67,6 @@ import torch
 
 from prism_rl import keys
 from prism_rl.hparams import flatten_hparams
-from prism_rl.io import atomic_write_text, read_jsonl, remove_stale_temps
 from prism_rl.loggers import close_logger, eval_scalars, log_hparam_metrics, log_hparams, make_logger
 from prism_rl.models.height import HeightActorCritic
 from prism_rl.train.checkpoint import (
@@ -80,7 +79,7 @@ from prism_rl.train.checkpoint import (
     save_checkpoint,
 )
 from prism_rl.train.collectors import as_env_rows, check_collector, make_collector, push_weights, shutdown
-from prism_rl.train.config import TrainConfig
+from prism_rl.train.config import TrainConfig, resolve
 from prism_rl.train.rollout import (
     EpisodeWindow,
     build_env,
@@ -88,84 +87,25 @@ from prism_rl.train.rollout import (
     evaluate_policy,
     load_frozen_encoder,
 )
-from prism_rl.runlock import RunLock, check_unlocked
-from prism_rl.validation import ConfigError
+from prism_rl.train.rundir import (
+    LOCKED_HINT,
+    RESUME_KEPT,
+    RUN_LOGS,
+    RunDir,
+    check_resume_config,
+    check_run_dir,
+    restore_rng,
+    resume_point,
+    rng_state,
+)
+from prism_rl.validation import check_device
 
-__all__ = ["PolicyTrainer", "ReturnScaler", "train", "main", "check_run_dir"]
+__all__ = ["PolicyTrainer", "ReturnScaler", "train", "main", "check_run_dir", "resume_point", "check_resume_config",
+           "RUN_LOGS", "RESUME_KEPT"]
 
-#: what a run writes besides its checkpoints (a directory holding these but no checkpoint is a run
-#: that stopped before its first checkpoint)
-RUN_LOGS = ("metrics.jsonl", "eval.jsonl", "tb", "csv")
+log = logging.getLogger(__name__)
 
-
-def check_run_dir(cfg: TrainConfig, run_dir: str | os.PathLike) -> Path | None:
-    """The checkpoint ``cfg.resume`` continues from (``None``: a fresh run), or an error: the run
-    directory is in use by another process (:class:`prism_rl.runlock.RunDirLocked`), or what
-    :func:`resume_point` refuses."""
-    check_unlocked(run_dir, _LOCKED_HINT)
-    return resume_point(cfg, run_dir)[0]
-
-
-_LOCKED_HINT = "choose another run_name"
-
-
-def resume_point(cfg: TrainConfig, run_dir: str | os.PathLike, map_location: str | torch.device = "cpu"
-                 ) -> tuple[Path | None, dict[str, Any] | None]:
-    """``(checkpoint path, loaded checkpoint)`` that ``cfg.resume`` continues from, ``(None, None)`` for a
-    fresh run, or an error.
-
-    Raises:
-        FileExistsError: ``resume=false`` and the run has a checkpoint; or no checkpoint but logs of
-            an earlier run (they would mix with this run's; ``resume=auto`` starts such a run afresh,
-            removing them: without a checkpoint there is nothing to continue).
-        FileNotFoundError: ``resume=true`` and there is no checkpoint (``resume=auto`` starts fresh then).
-        CheckpointError: the checkpoint does not load (:func:`load_policy_checkpoint`).
-        ConfigError: ``cfg`` differs from the checkpoint's config (:func:`check_resume_config`).
-    """
-    run_dir = Path(run_dir)
-    last = run_dir / "checkpoints" / "last.pt"
-    if last.exists():
-        if cfg.resume is False:
-            raise FileExistsError(f"{last} exists: pass resume=true (or resume=auto) to continue that run, or "
-                                  "choose another run_name")
-        payload = load_policy_checkpoint(last, map_location)
-        check_resume_config(cfg, payload["config"], last)
-        return last, payload
-    if cfg.resume is True:
-        raise FileNotFoundError(f"resume=true but there is no checkpoint to continue at {last}; "
-                                "resume=auto starts a fresh run when there is none")
-    stale = [name for name in RUN_LOGS if (run_dir / name).exists()]
-    if stale and cfg.resume is False:
-        raise FileExistsError(f"{run_dir} holds {', '.join(stale)} of a run that stopped before its first checkpoint "
-                              "(nothing to resume): pass resume=auto to start it afresh (they are replaced), remove "
-                              "them, or choose another run_name, so the logs of two runs do not mix")
-    return None, None
-
-
-#: config sections a continued run keeps: what it trains on (``seed``: its scenario stream, ``env``,
-#: ``prism``) and how (``ppo``); the network is checked by the checkpoint's signature. The rest
-#: (``total_frames``, ``eval``, the collector, threads, logging) may change on resume.
-RESUME_KEPT = ("seed", "env", "ppo", "prism")
-
-
-def check_resume_config(cfg: TrainConfig, saved: Mapping[str, Any], path: str | os.PathLike) -> None:
-    """Refuse to continue the run of checkpoint ``path`` (its config ``saved``) with other values in
-    :data:`RESUME_KEPT`: a changed default (``conf/ppo/default.yaml``) or a forgotten override
-    (``regime=paper``) would otherwise change a run half-way without a word.
-
-    Raises:
-        ConfigError: naming every differing field with this config's value and the checkpoint's.
-    """
-    now = cfg.to_dict()
-    old = flatten_hparams({k: saved.get(k) for k in RESUME_KEPT if k in saved})
-    new = flatten_hparams({k: now[k] for k in RESUME_KEPT if k in saved})
-    # fields the checkpoint predates are not compared (it cannot say which value it used)
-    changed = [f"{name}={new.get(name, '<unset>')!r} (checkpoint: {value!r})"
-               for name, value in sorted(old.items()) if new.get(name, "<unset>") != value]
-    if changed:
-        raise ConfigError(f"resume continues {path} as it was trained, but this config differs in "
-                          f"{', '.join(changed)}: pass the checkpoint's values (the run's config.json), "
-                          "or choose another run_name for a new run")
+_LOCKED_HINT = LOCKED_HINT
 
 
 # ============================================================================ reward scaling
@@ -227,20 +167,21 @@ class ReturnScaler:
 
 # =================================================================================== trainer
 class PolicyTrainer:
-    """Owns setup, the collect / optimise loop, logging, checkpoints and resume.
+    """Owns setup, the collect / optimise loop, logging and checkpoints; the run directory's
+    bookkeeping (resume, RNG states, log trimming, clean-up) is :mod:`prism_rl.train.rundir`'s.
 
     Args:
-        cfg: a validated :class:`TrainConfig`.
+        cfg: a validated :class:`TrainConfig` (:meth:`TrainConfig.from_dict`; it is not checked again
+            and never changed: the derived sizes are in :attr:`resolved`).
         run_dir: where checkpoints, logs and metrics go.
         env_factory: ``(num_envs, seed, device, env_cfg) -> EnvBase`` (default: :class:`CrowdNavEnv`);
             tests pass a small fake env with the same keys.
     """
 
     def __init__(self, cfg: TrainConfig, run_dir: str | os.PathLike, env_factory: Callable | None = None):
-        cfg.validate()
         self.cfg = cfg
-        self.run_dir = Path(run_dir)
-        self.ckpt_dir = self.run_dir / "checkpoints"
+        self.rundir = RunDir(run_dir)
+        self.run_dir, self.ckpt_dir = self.rundir.path, self.rundir.ckpt_dir
         self.env_factory = env_factory
         #: callables ``(trainer) -> None`` run after each minibatch backward (tests use it to kill a run).
         self.minibatch_hooks: list[Callable[["PolicyTrainer"], None]] = []
@@ -249,19 +190,19 @@ class PolicyTrainer:
         self.window = EpisodeWindow(cfg.episode_window)
         self._closed = False
         self._failed = False
-        self._created_run_dir = not self.run_dir.exists()
         # one process per run directory: a second one is refused here, a killed one's lock is taken over
-        self.lock = RunLock(self.run_dir, "prism-train", _LOCKED_HINT).acquire()
+        self.rundir.acquire()
+        self.lock = self.rundir.lock
         try:
             self._setup()
         except BaseException:
-            self.lock.release()
-            if self._created_run_dir and self.run_dir.is_dir() and not any(self.run_dir.iterdir()):
-                self.run_dir.rmdir()
+            self.rundir.release(failed=True)
             raise
 
     # ------------------------------------------------------------------ setup
     def _seed_everything(self, seed: int) -> None:
+        import random
+
         random.seed(seed)
         np.random.seed(seed % 2**32)
         torch.manual_seed(seed)
@@ -271,6 +212,7 @@ class PolicyTrainer:
         from torchrl.objectives.value import GAE
 
         cfg, ppo = self.cfg, self.cfg.ppo
+        check_device(cfg.device)  # the machine running the job (MachineError: one line, no traceback)
         check_collector(cfg)  # before anything is built: ray installed, enough CPU cores
         last, payload = resume_point(cfg, self.run_dir, cfg.device)  # loaded once, checked before any work
         if cfg.torch_threads:
@@ -279,19 +221,18 @@ class PolicyTrainer:
         self.device = torch.device(cfg.device)
 
         self.encoder = load_frozen_encoder(cfg.encoder, cfg.device) if cfg.policy.variant == "prism" else None
-        if self.encoder is not None:
-            cfg.policy.style_dim = int(self.encoder.out_dim)  # D of the style vector
         # the network's input sizes and action spec come from the env's specs: probe a one-env copy
         probe = (self.env_factory or default_env_factory)(1, cfg.seed, cfg.device, cfg.env)
         action_spec = probe.action_spec_unbatched
         shapes = {name: probe.observation_spec[keys.OBSERVATION, name].shape[-1] for name in ("lidar", "humans")}
         probe.close()
-        cfg.policy.lidar_rays = int(shapes["lidar"])
         if shapes["humans"] != cfg.policy.human_geometry_dim:
             raise ValueError(f"policy.human_geometry_dim={cfg.policy.human_geometry_dim} but the env's "
                              f"('observation', 'humans') rows have {shapes['humans']} values")
-        cfg.policy.validate()
-        self.net = HeightActorCritic(cfg.policy, action_spec).to(self.device)
+        #: what the config implies (the LiDAR size of the env, the encoder's D), read by the trainer
+        self.resolved = resolve(cfg, lidar_rays=int(shapes["lidar"]),
+                                style_dim=None if self.encoder is None else int(self.encoder.out_dim))
+        self.net = HeightActorCritic(self.resolved.policy, action_spec).to(self.device)
         if cfg.policy.variant == "prism" and cfg.policy.input_scaling == "standard" and cfg.encoder.checkpoint:
             from prism_rl.train.style_stats import checkpoint_style_statistics
 
@@ -332,28 +273,9 @@ class PolicyTrainer:
                                          average_gae=False)
         else:
             self.gae = GAE(gamma=ppo.gamma, lmbda=ppo.lmbda, value_network=None, average_gae=False)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._clean_run_dir(fresh=payload is None)
-        self._write_config()
+        self.rundir.clean(fresh=payload is None, resume=cfg.resume)
+        self.rundir.write_config(self.resolved.to_dict())
         self._setup_logger()
-
-    def _clean_run_dir(self, fresh: bool) -> None:
-        """What a killed run left: temporary files of interrupted atomic writes (no other process writes
-        here: this one holds the lock), and, for a fresh start, the logs of a run that stopped before
-        its first checkpoint (``resume=auto``: nothing to continue, nothing lost)."""
-        import shutil
-
-        removed = remove_stale_temps(self.run_dir) + remove_stale_temps(self.ckpt_dir)
-        if removed:
-            print(f"[prism-train] removed {len(removed)} temporary file(s) of interrupted writes: "
-                  f"{', '.join(p.name for p in removed)}")
-        stale = [name for name in RUN_LOGS if (self.run_dir / name).exists()] if fresh else []
-        if stale:
-            for name in stale:
-                path = self.run_dir / name
-                shutil.rmtree(path) if path.is_dir() else path.unlink()
-            print(f"[prism-train] {self.run_dir} holds no checkpoint (the run stopped before its first one): "
-                  f"starting it afresh (resume={self.cfg.resume}; removed {', '.join(stale)})")
 
     def _restore(self, payload: Mapping[str, Any], path: Path) -> None:
         check_signature(payload["signature"], self.signature, path)
@@ -366,21 +288,30 @@ class PolicyTrainer:
             self.window.load_state_dict(payload["episode_window"])
             if self.reward_scaler is not None:
                 self.reward_scaler.load_state_dict(payload["reward_scaler"])
-            rng = payload["rng"]
-            torch.set_rng_state(rng["torch"].cpu())
-            np.random.set_state(("MT19937", rng["numpy"].cpu().numpy().astype(np.uint32), int(rng["numpy_pos"]),
-                                 0, 0.0))
-            random.setstate((rng["python_version"], tuple(rng["python"].tolist()), None))
-            if self.device.type == "cuda" and rng.get("cuda"):
-                torch.cuda.set_rng_state_all([t.cpu() for t in rng["cuda"]])
+            restore_rng(payload["rng"], self.device)
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
             raise CheckpointError(f"refusing to load {path}: malformed entry ({err})") from err
         if self.frames >= self.cfg.total_frames:
-            print(f"[prism-train] {path} already holds {self.frames} >= total_frames={self.cfg.total_frames}")
+            log.info("%s already holds %d >= total_frames=%d", path, self.frames, self.cfg.total_frames)
+
+    def evaluation_record(self) -> dict[str, Any]:
+        """What evaluation needs to rebuild this policy's env wrapper (the checkpoint's ``evaluation``
+        entry, :func:`prism_rl.eval.policies.load_checkpoint_policy`): the variant, the training seed and
+        held-out seed, the env mapping, the PRISM transforms' options, the network's input scaling, and
+        the encoder (its path and signature; an untrained one's weights, so it is rebuilt exactly)."""
+        cfg = self.cfg
+        record = {
+            "variant": cfg.policy.variant, "seed": cfg.seed, "eval_seed": cfg.eval.seed, "env": dict(cfg.env),
+            "prism": dict(cfg.prism), "input_scaling": cfg.policy.input_scaling,
+            "encoder": None if self.encoder is None else {
+                "checkpoint": cfg.encoder.checkpoint, "untrained": cfg.encoder.untrained,
+                "config": dict(cfg.encoder.config), "signature": self.signature["encoder"]},
+        }
+        if self.encoder is not None and cfg.encoder.checkpoint is None:
+            record["encoder"]["state_dict"] = {k: v.detach().cpu().clone() for k, v in self.encoder.state_dict().items()}
+        return record
 
     def _payload(self) -> dict[str, Any]:
-        np_state = np.random.get_state()
-        py_state = random.getstate()
         return {
             "format": POLICY_FORMAT,
             "version": POLICY_VERSION,
@@ -390,16 +321,9 @@ class PolicyTrainer:
             "scheduler": self.scheduler.state_dict(),
             "counters": {"frames": self.frames, "updates": self.updates, "episodes": self.window.total},
             "episode_window": self.window.state_dict(),
-            "rng": {
-                "torch": torch.get_rng_state(),
-                "numpy": torch.from_numpy(np_state[1].astype(np.int64)),
-                "numpy_pos": int(np_state[2]),
-                "python_version": int(py_state[0]),
-                "python": torch.tensor(py_state[1], dtype=torch.int64),
-                "cuda": ([t.cpu() for t in torch.cuda.get_rng_state_all()]
-                         if self.device.type == "cuda" else []),
-            },
-            "config": self.cfg.to_dict(),
+            "rng": rng_state(self.device),
+            "config": self.resolved.to_dict(),
+            "evaluation": self.evaluation_record(),
             **({"reward_scaler": self.reward_scaler.state_dict()} if self.reward_scaler is not None else {}),
         }
 
@@ -412,22 +336,14 @@ class PolicyTrainer:
             save_checkpoint(self.ckpt_dir / "final.pt", payload)
         return path
 
-    def _write_config(self) -> None:
-        atomic_write_text(self.run_dir / "config.json", json.dumps(self.cfg.to_dict(), indent=2, default=str))
-
     def _setup_logger(self) -> None:
         self.logger = None
-        # metrics.jsonl / eval.jsonl: drop lines written after the checkpoint we resumed from
-        for name in ("metrics.jsonl", "eval.jsonl"):
-            path = self.run_dir / name
-            if path.exists():  # a torn last line (a kill during the append) is dropped with a warning
-                kept = [row for row in read_jsonl(path) if isinstance(row, dict) and row.get("frames", 0) <= self.frames]
-                atomic_write_text(path, "".join(json.dumps(row) + "\n" for row in kept))
+        self.rundir.trim_logs(self.frames)  # metrics.jsonl / eval.jsonl: drop lines after the checkpoint
         # what the killed run logged after its checkpoint is replaced; the checkpoint's own step is kept
         self.logger = make_logger(self.cfg.logger, self.run_dir, self.cfg.run_name,
                                   resume_step=self.frames if self.updates > 0 else None)
         if self.updates == 0:
-            log_hparams(self.logger, flatten_hparams(self.cfg.to_dict()))
+            log_hparams(self.logger, flatten_hparams(self.resolved.to_dict()))
 
     def _log(self, metrics: Mapping[str, float], prefix: str = "") -> None:
         if self.logger is not None:
@@ -436,20 +352,7 @@ class PolicyTrainer:
                     self.logger.log_scalar(f"{prefix}{name}", float(value), step=self.frames)
 
     def _append(self, name: str, record: Mapping[str, Any]) -> None:
-        import errno
-
-        from prism_rl.io import DiskWriteError
-
-        path = self.run_dir / name
-        try:
-            with open(path, "a") as f:
-                f.write(json.dumps(record) + "\n")
-        except OSError as err:
-            if err.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
-                raise DiskWriteError(err.errno, f"cannot append to {path}: {os.strerror(err.errno)} (the last "
-                                     f"checkpoint, {self.ckpt_dir / 'last.pt'}, is kept; a torn last line is dropped "
-                                     "on resume); free some space or raise the limit, then resume=true") from err
-            raise
+        self.rundir.append(name, record)
 
     # ---------------------------------------------------------------- optimise
     @torch.no_grad()
@@ -661,7 +564,7 @@ class PolicyTrainer:
         finally:
             env.close()
         if frames is None:
-            print("[prism-train] eval.video_every: the env has no render(env_index, width, height); no video")
+            log.warning("eval.video_every: the env has no render(env_index, width, height); no video")
             return False
         dt = float(getattr(getattr(env.base_env, "config", None), "dt", 0.1))
         log_video(self.logger, "video/eval", frames, self.frames, fps=1.0 / dt)
@@ -675,27 +578,7 @@ class PolicyTrainer:
             if env is not None and not env.is_closed:
                 env.close()
         close_logger(self.logger)
-        if self._failed and not (self.ckpt_dir / "last.pt").exists():
-            self._remove_run_files()
-        self.lock.release()
-        if self._failed and self._created_run_dir and self.run_dir.is_dir() and not any(self.run_dir.iterdir()):
-            self.run_dir.rmdir()
-
-    def _remove_run_files(self) -> None:
-        """A fresh run that failed before its first checkpoint cannot be resumed: remove what it wrote
-        (``config.json`` and :data:`RUN_LOGS`), and the run directory if this run made it and it is empty,
-        so a new run in the same place starts clean."""
-        import shutil
-
-        for name in ("config.json", *RUN_LOGS):
-            path = self.run_dir / name
-            if path.is_dir():
-                shutil.rmtree(path)
-            elif path.exists():
-                path.unlink()
-        for path in (self.ckpt_dir, self.run_dir if self._created_run_dir else None):
-            if path is not None and path.is_dir() and not any(path.iterdir()):
-                path.rmdir()
+        self.rundir.close(self._failed)  # a fresh run that failed before its first checkpoint: its files go
 
     def __enter__(self):
         return self
@@ -706,7 +589,8 @@ class PolicyTrainer:
 
 def train(config: Mapping[str, Any] | TrainConfig, run_dir: str | os.PathLike,
           env_factory: Callable | None = None) -> dict[str, Any]:
-    """Validate ``config``, train, close everything; returns the last metrics."""
+    """Train ``config`` (a mapping is validated here: :meth:`TrainConfig.from_dict`; a
+    :class:`TrainConfig` is taken as validated), close everything; returns the last metrics."""
     cfg = config if isinstance(config, TrainConfig) else TrainConfig.from_dict(config)
     with PolicyTrainer(copy.deepcopy(cfg), run_dir, env_factory) as trainer:
         return trainer.train()
@@ -737,7 +621,7 @@ def _check_machine(cfg: TrainConfig) -> None:
 
 def _job(cfg: TrainConfig, run_dir: Path) -> None:
     metrics = train(cfg, run_dir)
-    print(json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
+    log.info("%s", json.dumps({k: v for k, v in metrics.items() if isinstance(v, (int, float))}, indent=1))
 
 
 def main(argv: list[str] | None = None) -> None:

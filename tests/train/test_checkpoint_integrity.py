@@ -275,16 +275,17 @@ def test_tensorboard_keeps_every_point_across_resumes(tmp_path, monkeypatch):
 
 # ======================================================================= shapes from the env spec
 def test_policy_lidar_size_comes_from_the_env(tmp_path):
-    from prism_rl.train.config import compose_config
+    from prism_rl.train.config import compose_config, resolve
 
-    assert compose_config(["+env.lidar_rays=90"]).policy.lidar_rays == 90
+    given = compose_config(["+env.lidar_rays=90"])
+    assert resolve(given).policy.lidar_rays == 90 and given.policy.lidar_rays == 180  # the config is kept as given
     with pytest.raises(ConfigError, match=r"env.lidar_rays=10 is too few rays for the policy's LiDAR Conv1d stack"
                                           r" \(policy.lidar_kernels=\[10, 5, 5, 5\], policy.lidar_strides=\[2, 2, 2, 2\]\)"
                                           ": needs >= 66"):
         compose_config(["+env.lidar_rays=10"])
     with pytest.raises(ConfigError, match="policy.lidar_rays=90 differs from env.lidar_rays=180: the policy's LiDAR "
                                           "size is taken from the env"):
-        compose_config(["+policy.lidar_rays=90"])
+        compose_config(["policy.lidar_rays=90"])
     # the real env with 90 rays trains (it used to fail with a matmul shape error)
     cfg = compose_config(["+env.lidar_rays=90", "+env.time_limit=1.0", "ppo.num_envs=2", "ppo.rollout_steps=8",
                           "ppo.minibatches=1", "ppo.epochs=1", "total_frames=16", "eval.every=0", "logger=none",

@@ -139,7 +139,7 @@ trainer.train()
 """
 
 
-def test_resume_auto_starts_a_run_killed_before_its_first_checkpoint_afresh(tmp_path, capsys):
+def test_resume_auto_starts_a_run_killed_before_its_first_checkpoint_afresh(tmp_path, caplog):
     run_dir = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-c", _KILLED_EARLY.format(here=HERE, run_dir=str(run_dir))],
                           capture_output=True, text=True, timeout=300)
@@ -155,8 +155,9 @@ def test_resume_auto_starts_a_run_killed_before_its_first_checkpoint_afresh(tmp_
     with pytest.raises(FileExistsError, match="pass resume=auto to start it afresh"):
         PolicyTrainer(tiny_config("height", **cfg), run_dir, fake_env_factory)
     assert (run_dir / "metrics.jsonl").exists()  # the refusal removed nothing
-    metrics = train(tiny_config("height", resume="auto", **cfg), run_dir, env_factory=fake_env_factory)
-    out = capsys.readouterr().out
+    with caplog.at_level("INFO", logger="prism_rl.train.rundir"):
+        metrics = train(tiny_config("height", resume="auto", **cfg), run_dir, env_factory=fake_env_factory)
+    out = caplog.text  # the run's log (Hydra's job log in a prism-train job)
     assert "holds no checkpoint (the run stopped before its first one): starting it afresh" in out
     assert "removed 2 temporary file(s) of interrupted writes: .config.json.tmp-4243, .last.pt.tmp-4242" in out
     assert metrics["frames"] == 192
