@@ -1,15 +1,8 @@
-"""``prism-rl`` command line.
+"""``prism-rl rollout`` (the verbs of ``prism-rl`` are :data:`prism_rl.commands.COMMANDS`).
 
 - ``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``: drives
   ``CrowdNavEnv`` with a uniformly random policy and prints every finished episode's outcome and
   statistics, then the outcome rates.
-- ``prism-rl headroom [hydra overrides]`` / ``prism-rl headroom-report <sweep dir>``: what knowing
-  each pedestrian's stiffness is worth to a model-predictive planner (:mod:`prism_rl.headroom`).
-- ``prism-rl encoder-stats CHECKPOINT [--dataset DIR]``: the statistics of ``z`` that
-  ``policy.input_scaling=standard`` reads, added to an encoder checkpoint (:mod:`prism_rl.train.style_stats`).
-- ``prism-rl quickstart [--out outputs/quickstart] [--smoke] [key=value ...]``: Table 2 from the
-  shipped trained checkpoints, then the whole pipeline from scratch as a wiring demo
-  (:mod:`prism_rl.eval.quickstart`, budgets in ``conf/quickstart/``).
 """
 
 from __future__ import annotations
@@ -83,42 +76,24 @@ def _rollout_main(args) -> None:
     print("rates: " + ", ".join(f"{name} {counts[name] / total:.2f}" for name in keys.EPISODE_OUTCOMES))
 
 
-def main(argv: list[str] | None = None) -> None:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["headroom"]:
-        from prism_rl.headroom.cli import headroom_main
-
-        return headroom_main(argv[1:])
-    if argv[:1] == ["headroom-report"]:
-        from prism_rl.headroom.cli import report_main
-
-        return report_main(argv[1:])
-    if argv[:1] == ["encoder-stats"]:
-        from prism_rl.train.style_stats import main as stats_main
-
-        raise SystemExit(stats_main(argv[1:]))
-    if argv[:1] == ["quickstart"]:
-        from prism_rl.eval.quickstart import main as quickstart_main
-
-        return quickstart_main(argv[1:])
-    parser = argparse.ArgumentParser(prog="prism-rl")
-    sub = parser.add_subparsers(dest="command", required=True)
-    ro = sub.add_parser("rollout", help="random-policy rollout printing episode outcomes")
+def rollout_main(argv: list[str] | None = None) -> None:
+    """``prism-rl rollout [--setting train] [--num-envs 4] [--steps 500] [--seed 0]``."""
     from prism_rl.sim import SETTINGS
 
-    ro.add_argument("--setting", default="train", choices=list(SETTINGS))
-    ro.add_argument("--num-envs", type=_count(1), default=4)
-    ro.add_argument("--steps", type=_count(1), default=500)
-    ro.add_argument("--seed", type=_count(0), default=0)
-    sub.add_parser("headroom", help="model-predictive headroom probe, one cell per Hydra job (conf/headroom.yaml)")
-    sub.add_parser("headroom-report", help="headroom table and figure from probe cells")
-    sub.add_parser("encoder-stats", help="add the statistics of z over its training split to an encoder checkpoint "
-                                         "(policy.input_scaling=standard reads them)")
-    sub.add_parser("quickstart", help="Table 2 from the shipped checkpoints, then a from-scratch wiring demo "
-                                      "(see prism-rl quickstart --help)")
-    args = parser.parse_args(argv)
-    if args.command == "rollout":
-        _rollout_main(args)
+    parser = argparse.ArgumentParser(prog="prism-rl rollout", description="random-policy episodes in CrowdNavEnv: "
+                                     "every finished episode's outcome and statistics, then the outcome rates")
+    parser.add_argument("--setting", default="train", choices=list(SETTINGS))
+    parser.add_argument("--num-envs", type=_count(1), default=4)
+    parser.add_argument("--steps", type=_count(1), default=500)
+    parser.add_argument("--seed", type=_count(0), default=0)
+    _rollout_main(parser.parse_args(list(sys.argv[1:] if argv is None else argv)))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``prism-rl <verb> [args]`` (:func:`prism_rl.commands.main`, the table of verbs)."""
+    from prism_rl.commands import main as commands_main
+
+    commands_main(argv)
 
 
 if __name__ == "__main__":

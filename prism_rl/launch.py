@@ -415,6 +415,8 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
         except (FileNotFoundError, ValueError) as err:
             _refuse(prog, str(err))
     argv = with_preflight(with_job_name(argv, job_name))
+    if ("--help" in argv or "-h" in argv) and not any(a.startswith("hydra.help.app_name=") for a in argv):
+        argv = _insert_override(argv, f"hydra.help.app_name='{prog}'")
     app = App(prog, validate, task, check_machine)
 
     @hydra.main(config_path=str(_config_dir()), config_name=config_name, version_base=None)
