@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import os
 import shutil
@@ -71,9 +72,13 @@ __all__ = [
     "split_by_episode",
 ]
 
+log = logging.getLogger(__name__)
+
 #: Bumped whenever the on-disk layout changes.
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
+#: what the histories hold (``InteractionDataConfig.valid_key``): every present human, or the observed ones
+VALID_KEYS = (keys.AGENTS_VALID, keys.AGENTS_OBSERVED)
 FRAME_KEYS = ("history", "history_mask", "stiffness", "target", "episode", "step")
 
 
@@ -133,6 +138,11 @@ class InteractionDataConfig:
             radius (2.5 m), so training sees the windows the deployed encoder updates on. None: no filter.
         split: fractions of *episodes* in train / val / test.
         max_env_steps: safety cap on batched env steps (a clear error when too few targets appear).
+        valid_key: which slots the histories hold, as ``prism_transforms(valid_key=...)`` at
+            deployment: ``("agents", "valid")`` (every present human) or ``("agents", "observed")``
+            (the humans in the robot's line of sight, the perception-faithful choice: a target needs
+            ``T`` observed frames and the gate counts observed agents). Hydra:
+            ``+data.valid_key=[agents,observed]``.
         progress: show a tqdm bar.
         behaviour: :class:`BehaviourConfig`.
     """
@@ -148,6 +158,7 @@ class InteractionDataConfig:
     interaction_radius: float | None = 2.5
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     max_env_steps: int = 200_000
+    valid_key: tuple[str, ...] = VALID_KEYS[0]
     progress: bool = True
     behaviour: BehaviourConfig = field(default_factory=BehaviourConfig)
 
@@ -163,6 +174,10 @@ class InteractionDataConfig:
         c.nonnegative("seed")
         c.require(self.interaction_radius is None or self.interaction_radius > 0, "interaction_radius",
                   "must be > 0 or null")
+        if isinstance(self.valid_key, list):
+            self.valid_key = tuple(self.valid_key)
+        c.require(self.valid_key in VALID_KEYS, "valid_key",
+                  f"must be one of {', '.join('[' + ','.join(k) + ']' for k in VALID_KEYS)}")
         split = self.split
         c.require(min(split) > 0 and math.isclose(sum(split), 1.0, abs_tol=1e-6), "split",
                   "must be three fractions (train, val, test) > 0 summing to 1 (the encoder's training picks "
@@ -179,6 +194,7 @@ class InteractionDataConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["split"] = list(self.split)
+        d["valid_key"] = list(self.valid_key)
         return d
 
     def generation_dict(self) -> dict[str, Any]:
@@ -330,7 +346,7 @@ def _make_env(cfg: InteractionDataConfig):
 
     # privileged: the targets' true mu is the dataset's label
     base = CrowdNavEnv(num_envs=cfg.num_envs, setting=cfg.setting, seed=cfg.seed, privileged=True, **cfg.env)
-    env = TransformedEnv(base, TrajectoryHistory(T=cfg.history, dt=base.config.dt))
+    env = TransformedEnv(base, TrajectoryHistory(T=cfg.history, dt=base.config.dt, valid_key=tuple(cfg.valid_key)))
     return env, base.config
 
 
@@ -366,7 +382,7 @@ def generate_frames(cfg: InteractionDataConfig) -> TensorDict:
                 mask = nxt.get(keys.PRISM_HISTORY_MASK)
                 stiffness = nxt.get(keys.AGENTS_STIFFNESS).float()
                 target = select_targets(
-                    mask, stiffness, nxt.get(keys.AGENTS_POSITION).float(), nxt.get(keys.AGENTS_VALID),
+                    mask, stiffness, nxt.get(keys.AGENTS_POSITION).float(), nxt.get(tuple(cfg.valid_key)),
                     robot_index=0, interaction_radius=cfg.interaction_radius,
                 )
                 keep = record & target.any(dim=1)
@@ -717,7 +733,7 @@ def main(argv: list[str] | None = None) -> None:
         path = build_dataset(data_cfg, overwrite=overwrite)
         meta = json.loads((path / "meta.json").read_text())
         took = f" in {meta['generation_seconds']} s" if "generation_seconds" in meta else ""
-        print(f"wrote {path}{took}: " + ", ".join(
+        log.info(f"wrote {path}{took}: " + ", ".join(
             f"{k} {v['targets']} targets / {v['frames']} frames / {v['episodes']} episodes"
             for k, v in meta["splits"].items()))
 

@@ -27,8 +27,8 @@ from prism_rl.io import atomic_write_bytes
 from prism_rl.train.checkpoint import load_tensors
 from prism_rl.train.encoder_config import OBJECTIVE_ROWS
 
-__all__ = ["PAPER_TABLE1", "REPORT_COLUMNS", "ROW_ORDER", "collect_runs", "aggregate", "read_table_csv",
-           "table_markdown", "table_csv", "table_latex", "tsne_figure", "write_report", "main"]
+__all__ = ["PAPER_TABLE1", "REPORT_COLUMNS", "ROW_ORDER", "OBSERVED_SUFFIX", "collect_runs", "run_row", "aggregate",
+           "read_table_csv", "table_markdown", "table_csv", "table_latex", "tsne_figure", "write_report", "main"]
 
 #: rows in the paper's order: Fig. 3's (a) T4P baseline (``model=t4p``), then Table 1's seven rows
 ROW_ORDER = ("t4p",) + OBJECTIVE_ROWS
@@ -77,16 +77,37 @@ def runs_regime(runs: list[dict[str, Any]], expected: str | None = None) -> str:
                       ran="the runs were trained in regime {regime!r}")
 
 
+#: suffix of a row whose dataset's histories held only the observed humans (``data.valid_key``)
+OBSERVED_SUFFIX = ":observed"
+
+
+def run_row(run: dict[str, Any]) -> tuple[str, str]:
+    """``(row, label)`` of a run's ``metrics.json``: a run on histories built from
+    ``("agents", "observed")`` (``valid_key``; runs without it held every present human) is a row of
+    its own, ``<row>:observed`` labelled ``<label>, observed histories``, beside the row it varies."""
+    row, label = run["row"], run.get("label", run["row"])
+    if list(run.get("valid_key") or ["agents", "valid"])[-1] == "observed":
+        return row + OBSERVED_SUFFIX, f"{label}, observed histories"
+    return row, label
+
+
+def _base_row(row: str) -> str:
+    return row[: -len(OBSERVED_SUFFIX)] if row.endswith(OBSERVED_SUFFIX) else row
+
+
 def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per Table 1 row (:data:`ROW_ORDER`, then any other row names): seeds and mean / sample std
-    (``ddof=1``; 0 with one seed) of every :data:`REPORT_COLUMNS` metric on the test split."""
+    """Per Table 1 row (:data:`ROW_ORDER`, then any other row names; :func:`run_row`): seeds and mean /
+    sample std (``ddof=1``; 0 with one seed) of every :data:`REPORT_COLUMNS` metric on the test split."""
     by_row: dict[str, list[dict[str, Any]]] = {}
+    labels: dict[str, str] = {}
     for r in runs:
-        by_row.setdefault(r["row"], []).append(r)
+        row, label = run_row(r)
+        by_row.setdefault(row, []).append(r)
+        labels.setdefault(row, label)
     table = []
     for row in by_row:
         rs = sorted(by_row[row], key=lambda r: r["seed"])
-        entry: dict[str, Any] = {"row": row, "label": rs[0].get("label", row), "seeds": [r["seed"] for r in rs]}
+        entry: dict[str, Any] = {"row": row, "label": labels[row], "seeds": [r["seed"] for r in rs]}
         for key, _, _ in REPORT_COLUMNS:
             values = torch.tensor([r["test"][key] for r in rs if key in r["test"]], dtype=torch.float64)
             if values.numel() == 0:
@@ -102,7 +123,7 @@ def aggregate(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _ordered(table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rank = {row: i for i, row in enumerate(ROW_ORDER)}
-    return sorted(table, key=lambda e: (rank.get(e["row"], len(rank)), e["row"]))
+    return sorted(table, key=lambda e: (rank.get(_base_row(e["row"]), len(rank)), e["row"]))
 
 
 def read_table_csv(path: str | Path) -> list[dict[str, Any]]:
@@ -207,10 +228,14 @@ def tsne_figure(panels: list[tuple[str, torch.Tensor, torch.Tensor]], perplexity
 def _panels(table: list[dict[str, Any]], runs: list[dict[str, Any]], figure_runs: list[dict[str, Any]],
             tsne_seed: int, tsne_samples: int) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
     """One ``(label, z, mu)`` per table row from its ``tsne_seed`` run (else its lowest seed),
-    looked up in ``figure_runs`` first; every panel must show the same test points."""
+    looked up in ``figure_runs`` first; every panel must show the same test points, so rows on
+    observed histories (another dataset, other test targets) have no panel."""
     panels, first = [], None
     for e in table:
-        rs = [r for r in figure_runs if r["row"] == e["row"]] or [r for r in runs if r["row"] == e["row"]]
+        if e["row"].endswith(OBSERVED_SUFFIX):
+            continue
+        rs = ([r for r in figure_runs if run_row(r)[0] == e["row"]]
+              or [r for r in runs if run_row(r)[0] == e["row"]])
         if not rs:
             raise FileNotFoundError(f"no run of row {e['row']!r} for its t-SNE panel (pass its runs in --figure-runs)")
         run = next((r for r in rs if r["seed"] == tsne_seed), min(rs, key=lambda r: r["seed"]))

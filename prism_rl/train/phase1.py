@@ -153,13 +153,14 @@ def finish_run(run: Run, cfg: EncoderTrainConfig, *, row: str, label: str, best_
                test_metrics: dict[str, float], history: list[dict[str, Any]], train_seconds: float,
                z: torch.Tensor, mu: torch.Tensor, subset: torch.Tensor, **extra: Any) -> dict[str, Any]:
     """Write ``test_embeddings.pt`` (``z`` ``[N, D]`` / ``mu`` ``[N]`` of the test targets at
-    ``subset``), ``metrics.json`` (row, label, seed, regime, best epoch, steps, the test metrics, the
+    ``subset``), ``metrics.json`` (row, label, seed, regime, the histories' ``valid_key``, best epoch, steps, the test metrics, the
     validation history, split sizes, seconds, ``extra``) and the test metrics, projector and
     hyperparameters to TensorBoard. Returns the summary written to ``metrics.json``."""
     save_checkpoint(run.out_dir / "test_embeddings.pt",
                     {"z": z[subset].contiguous(), "mu": mu[subset].contiguous(), "index": subset})
     summary = {
         "row": row, "label": label, **extra, "seed": cfg.seed, "regime": str(cfg.data.env.get("regime", "default")),
+        "valid_key": list(cfg.data.valid_key),  # what the histories held (prism_rl.data.interactions.VALID_KEYS)
         "best_epoch": best_epoch, "steps": step,
         "test": test_metrics, "val_history": history,
         "dataset": {k: {"frames": v.num_frames, "targets": v.num_targets} for k, v in run.data.items()},
