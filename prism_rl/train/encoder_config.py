@@ -17,10 +17,11 @@ from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import DEFAULT_PROBE_RIDGE
 from prism_rl.models.t4p import T4PConfig
 from prism_rl.objectives import PrismLossConfig
-from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping
+from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping, normalize
 
 __all__ = [
     "EncoderTrainConfig",
+    "EncoderEvalConfig",
     "EvalConfig",
     "LogConfig",
     "ObjectiveConfig",
@@ -74,7 +75,7 @@ class OptimConfig:
     grad_clip: float | None = 1.0
 
     def validate(self, prefix: str = "optim.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.positive("lr", "eps")
         c.nonnegative("weight_decay")
         c.require(all(0.0 <= b < 1.0 for b in self.betas), "betas", "must be two numbers in [0, 1)")
@@ -92,7 +93,7 @@ class ScheduleConfig:
     min_lr_ratio: float = 0.05
 
     def validate(self, prefix: str = "schedule.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.one_of("name", SCHEDULES)
         c.nonnegative("warmup_steps")
         c.in_range("min_lr_ratio", 0.0, 1.0)
@@ -100,8 +101,8 @@ class ScheduleConfig:
 
 
 @dataclass
-class EvalConfig:
-    """Evaluation.
+class EncoderEvalConfig:
+    """``eval``: the encoder's evaluation (test metrics, linear probe, t-SNE).
 
     Attributes:
         rank_subset: test (and val) targets the manifold rank and the t-SNE use (fixed, seeded).
@@ -118,12 +119,16 @@ class EvalConfig:
     batch_frames: int = 256
 
     def validate(self, prefix: str = "eval.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.at_least("rank_subset", 3)
         c.nonnegative("subset_seed", "probe_ridge")
         c.at_least("probe_train_max", 1)
         c.at_least("batch_frames", 1)
         c.done()
+
+
+#: the name this class had (``EncoderTrainConfig.eval``); phase 2's is :class:`prism_rl.train.config.PeriodicEvalConfig`
+EvalConfig = EncoderEvalConfig
 
 
 @dataclass
@@ -136,7 +141,7 @@ class LogConfig:
     projector_samples: int = 1000
 
     def validate(self, prefix: str = "log.") -> None:
-        c = Checker(self, prefix).types()
+        c = Checker(self, prefix).types(write=False)
         c.at_least("every_steps", 1)
         c.nonnegative("projector_samples")
         c.done()
@@ -193,7 +198,7 @@ class EncoderTrainConfig:
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+    eval: EncoderEvalConfig = field(default_factory=EncoderEvalConfig)
     log: LogConfig = field(default_factory=LogConfig)
     model: dict[str, Any] = field(default_factory=lambda: {"name": "prism"})
 
@@ -206,7 +211,7 @@ class EncoderTrainConfig:
         if name == "prism" and set(self.model) - set(MODEL_KEYS):
             raise UnknownFieldError(f"model=prism takes no option(s) {sorted(set(self.model) - set(MODEL_KEYS))}; "
                                     "its sizes are encoder.* fields")
-        c = Checker(self).types(skip=("data", "objective", "optim", "schedule", "eval", "log"))
+        c = Checker(self).types(skip=("data", "objective", "optim", "schedule", "eval", "log"), write=False)
         for sub in ("data", "optim", "schedule", "eval", "log"):
             c.nested(sub)
         c.nonnegative("seed")
@@ -241,7 +246,8 @@ class EncoderTrainConfig:
 def _build(cls, values: Any, where: str):
     if values is not None and not isinstance(values, Mapping):
         raise ConfigError(f"{where}={values!r} must be a mapping of {cls.__name__} fields")
-    return from_mapping(cls, values, where, what=f"{where} option")
+    built = from_mapping(cls, values, where, what=f"{where} option")
+    return built if cls is EncoderTrainConfig else normalize(built, f"{where}.")
 
 
 def t4p_config(cfg: EncoderTrainConfig) -> T4PConfig:
@@ -263,13 +269,14 @@ def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
     data = dict(values.pop("data", None) or {})
     build_if_missing = data.pop("build_if_missing", False)
     overwrite = data.pop("overwrite", False)
-    sub = {"objective": ObjectiveConfig, "optim": OptimConfig, "schedule": ScheduleConfig, "eval": EvalConfig,
+    sub = {"objective": ObjectiveConfig, "optim": OptimConfig, "schedule": ScheduleConfig, "eval": EncoderEvalConfig,
            "log": LogConfig}
     built = {name: _build(cls, values.pop(name, None), name) for name, cls in sub.items()}
     encoder = values.pop("encoder", None) or {}
     model = values.pop("model", None) or {"name": "prism"}
     top = _build(EncoderTrainConfig, values, "train_encoder")
-    return dataclasses.replace(
+    cfg = dataclasses.replace(
         top, data=data_config_from_dict(data), build_if_missing=build_if_missing, overwrite_data=overwrite,
         encoder=encoder, model=model, **built,
-    ).validate()
+    )
+    return normalize(cfg, skip=("data", *sub)).validate()
