@@ -5,6 +5,8 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 
+import prism_rl.eval.config  # noqa: F401  (registers evaluate_schema)
+import prism_rl.train.config  # noqa: F401  (registers train_schema)
 from prism_rl import CONF_DIR
 from prism_rl.data.interactions import config_from_dict, regime_argv
 from prism_rl.envs import CrowdNavEnv
@@ -47,7 +49,12 @@ def test_one_override_reaches_every_entry_point(config_name, env_path):
                               if env_path == "data.env" else env)
     assert (sim.regime, sim.robot_visible_fraction, sim.goal_distance) == ("paper", 0.2, (7.0, 9.0))
     # names of what the run writes carry the regime, so nothing from another regime is overwritten
-    names = {"train": lambda c: c["run_name"], "evaluate": lambda c: c["sweep_name"] + " " + c["checkpoint_template"],
+    def checkpoint(c):  # the checkpoint prism-eval looks for: prism-train's run name carries the regime
+        from prism_rl.eval.config import EvaluateConfig
+
+        return EvaluateConfig(variant=c["variant"], seed=c["seed"], env=c["env"]).checkpoint_candidates()[0][0]
+
+    names = {"train": lambda c: c["run_name"], "evaluate": lambda c: c["sweep_name"] + " " + checkpoint(c),
              "headroom": lambda c: c["cell"], "train_encoder": lambda c: c["data"]["path"]}
     assert "paper" in names[config_name](cfg)
     default = composed(config_name, [])

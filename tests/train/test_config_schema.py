@@ -1,0 +1,192 @@
+"""The configs' one source of defaults: the dataclasses, registered as Hydra schemas.
+
+``conf/train.yaml`` composes to :class:`TrainConfig`'s defaults plus the differences the YAML files
+document; every field is in the composed config (overridable without ``+``, shown by ``--cfg job``);
+presets are overlays; validation changes nothing (the derived sizes are :func:`resolve`'s); the
+published runs compose from their documented command to their saved ``config.json``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from prism_rl.hparams import flatten_hparams
+from prism_rl.models.height import HeightConfig
+from prism_rl.train.config import (
+    EncoderRef,
+    PeriodicEvalConfig,
+    PPOConfig,
+    ResolvedTrainConfig,
+    TrainConfig,
+    compose_config,
+    resolve,
+)
+from prism_rl.validation import ConfigError, schema
+
+REPO = Path(__file__).resolve().parents[2]
+#: what conf/train.yaml (with its default group options) sets differently from TrainConfig()
+TRAIN_YAML_DIFFERENCES = {
+    "run_name": "height_train_seed0",
+    "env": {"setting": "train", "num_humans": [5, 9], "num_boxes": [8, 12], "regime": "default"},
+}
+
+
+def _composed(overrides=()) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from prism_rl import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_container(compose(config_name="train", overrides=list(overrides)), resolve=True)
+
+
+def _plain(d):
+    return json.loads(json.dumps(d))
+
+
+def test_train_yaml_composes_to_the_dataclass_defaults_plus_its_documented_differences():
+    composed = _composed()
+    expected = _plain({**TrainConfig().to_dict(), **TRAIN_YAML_DIFFERENCES})
+    assert _plain(composed) == expected
+    assert TrainConfig.from_dict(composed).to_dict() == TrainConfig(**{
+        **{f.name: getattr(TrainConfig(), f.name) for f in dataclasses.fields(TrainConfig)},
+        **TRAIN_YAML_DIFFERENCES}).to_dict()
+
+
+def test_presets_are_overlays_of_the_default():
+    default = _composed()["ppo"]
+    assert default == _plain(dataclasses.asdict(PPOConfig()))
+    epochs4 = _composed(["ppo=epochs4"])["ppo"]
+    assert {k: v for k, v in epochs4.items() if default[k] != v} == {"epochs": 4, "minibatches": 4}
+    paper = _composed(["ppo=height_paper"])["ppo"]
+    assert {k: v for k, v in paper.items() if default[k] != v} == {
+        "num_envs": 28, "rollout_steps": 30, "epochs": 5, "minibatches": 2, "lr": 5e-5, "lr_final_fraction": 0.0}
+    for variant in ("prism", "oracle", "oracle_vis", "vis"):  # the policy files differ in `variant` only
+        policy = _composed([f"policy={variant}"])["policy"]
+        assert policy == {**_plain(dataclasses.asdict(HeightConfig())), "variant": variant}
+
+
+def _leaves(cls, prefix=""):
+    """Dotted names of every field of a config dataclass, nested configs expanded."""
+    out = []
+    for f in dataclasses.fields(cls):
+        value = getattr(cls(), f.name)
+        if dataclasses.is_dataclass(value):
+            out += _leaves(type(value), f"{prefix}{f.name}.")
+        else:
+            out.append(prefix + f.name)
+    return out
+
+
+def test_every_field_is_in_the_composed_config_and_overridable_without_plus():
+    flat = flatten_hparams(_composed())
+    missing = [name for name in _leaves(TrainConfig) if name not in flat and not any(
+        k.startswith(name + ".") for k in flat) and name not in ("env", "prism", "encoder.config")]
+    assert missing == []
+    cfg = compose_config(["ppo.time_limit=terminal", "policy.time_input=true", "eval.video_every=3",
+                          "ray_connect_timeout=5", "encoder.untrained=true", "learner_threads=2",
+                          "policy.actor_cells=[64,64]", "total_frames=2e5"])
+    assert (cfg.ppo.time_limit, cfg.policy.time_input, cfg.eval.video_every, cfg.ray_connect_timeout) == (
+        "terminal", True, 3, 5.0)
+    assert cfg.encoder.untrained and cfg.learner_threads == 2 and cfg.policy.actor_cells == (64, 64)
+    assert cfg.total_frames == 200_000 and isinstance(cfg.total_frames, int)  # 2e5 converted, once
+
+
+def test_prism_train_cfg_job_prints_every_field(capsys):
+    from prism_rl.train.ppo import main
+
+    main(["--cfg", "job", "ppo=epochs4"])
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert printed["ppo"]["epochs"] == 4 and printed["ppo"]["time_limit"] == "bootstrap"
+    assert set(printed) == {f.name for f in dataclasses.fields(TrainConfig)}
+    assert set(printed["policy"]) == {f.name for f in dataclasses.fields(HeightConfig)}
+    assert set(printed["eval"]) == {f.name for f in dataclasses.fields(PeriodicEvalConfig)}
+    assert set(printed["encoder"]) == {f.name for f in dataclasses.fields(EncoderRef)}
+
+
+def test_unknown_keys_are_refused_by_the_schema_naming_them():
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="ppo.learning_rate"):
+        compose_config(["ppo.learning_rate=1e-4"])
+    # `+` adds a key Hydra's way; the config's own check still refuses it, with the close matches
+    with pytest.raises(ConfigError, match=r"train: unknown field\(s\) \['colour'\] \(did you mean collector\?\)"):
+        compose_config(["+colour=red"])
+
+
+def test_the_schema_takes_its_defaults_from_the_dataclass():
+    node = schema(PPOConfig)()
+    assert dataclasses.asdict(node) == dataclasses.asdict(PPOConfig())
+    assert schema(PPOConfig) is schema(PPOConfig)  # one class per config (nested schemas merge)
+    nested = schema(TrainConfig)()
+    assert nested.policy.lidar_kernels == list(HeightConfig().lidar_kernels) and nested.env == {"setting": "train"}
+
+
+def test_validation_changes_nothing_and_returns_every_problem():
+    cfg = compose_config(["+env.lidar_rays=90", "total_frames=4e6"])
+    before = copy.deepcopy(cfg)
+    cfg.validate()
+    resolved = resolve(cfg)
+    assert cfg == before  # validation and resolution leave the user's config as it was given
+    assert cfg.policy.lidar_rays == HeightConfig().lidar_rays and resolved.policy.lidar_rays == 90
+    assert resolved.lidar_rays == 90 and resolved.sim.lidar_rays == 90
+    assert resolve(cfg, style_dim=16).style_dim == 16 and cfg.policy.style_dim == HeightConfig().style_dim
+    assert resolved.to_dict()["policy"]["lidar_rays"] == 90 and cfg.to_dict()["policy"]["lidar_rays"] == 180
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        resolved.policy = None  # type: ignore[misc]
+    assert isinstance(resolved, ResolvedTrainConfig)
+    # every problem in one ConfigError, the same on a second call (nothing was coerced in between)
+    bad = TrainConfig(seed=0, total_frames=0, logger="wandb")
+    for _ in range(2):
+        with pytest.raises(ConfigError) as err:
+            bad.validate()
+        assert err.value.problems == ["total_frames=0 must be an integer >= 1",
+                                      "logger='wandb' unknown; allowed: tensorboard, csv, none"]
+    # a value of the wrong type is refused by validate and left as given (not converted in place)
+    odd = TrainConfig()
+    odd.total_frames = 2e5
+    odd.validate()
+    assert odd.total_frames == 2e5 and isinstance(odd.total_frames, float)
+
+
+def test_the_trainer_reads_the_resolved_sizes_and_leaves_the_config_alone(tmp_path):
+    from test_policy_training import fake_env_factory, tiny_config
+
+    from prism_rl.train.ppo import PolicyTrainer
+
+    cfg = tiny_config("prism", encoder={"untrained": True, "config": {"d_model": 16, "heads": 2, "D": 12}})
+    before = copy.deepcopy(cfg)
+    with PolicyTrainer(cfg, tmp_path / "run", fake_env_factory) as trainer:
+        assert trainer.resolved.style_dim == 12 and trainer.net.config.style_dim == 12
+        assert trainer.cfg == before and cfg.policy.style_dim == HeightConfig().style_dim
+        saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["policy"]["style_dim"] == 12  # the run records the network it built
+
+
+# ============================================================== published runs reproduce
+#: the documented command of docs/results_paper (README "Commands", phase 2), per run
+PAPER_COMMAND = ["regime=paper", "ppo=epochs4", "total_frames=4000000", "eval.every=50",
+                 "encoder.checkpoint=docs/results_paper/checkpoints/encoder.pt", "resume=auto", "progress=false"]
+
+
+@pytest.mark.parametrize("run", ["height_seed0", "oracle_seed1", "prism_seed0"])
+def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monkeypatch):
+    monkeypatch.chdir(REPO)  # the command is run from the checkout (the encoder path is relative)
+    saved = json.loads((REPO / "docs" / "results_paper" / "runs" / run / "config.json").read_text())
+    variant, seed = run.rsplit("_seed", 1)
+    cfg = compose_config([*PAPER_COMMAND, f"policy={variant}", f"seed={seed}", f"run_name={run}"])
+    effective = flatten_hparams(resolve(cfg, style_dim=128 if variant == "prism" else None).to_dict())
+    old = flatten_hparams(saved)
+    assert {k: effective.get(k, "<missing>") for k in old} == old
+    # what the run predates is at the value it trained with: off / the then only behaviour
+    newer = {k: effective[k] for k in set(effective) - set(old)}
+    assert newer == {k: v for k, v in flatten_hparams(TrainConfig().to_dict()).items() if k in newer}
+    # and the saved config itself validates as a TrainConfig (the evaluation of older checkpoints reads it)
+    assert TrainConfig.from_dict(saved).ppo.epochs == 4
