@@ -17,6 +17,7 @@ results came from another checkpoint (or policy, seed, episodes, evaluation seed
 from __future__ import annotations
 
 import json
+import logging
 import shutil
 import time
 from collections.abc import Mapping
@@ -33,6 +34,8 @@ from prism_rl.io import file_sha256
 from prism_rl.runlock import RunLock, check_unlocked
 
 __all__ = ["evaluate", "build_bundle", "job_identity", "check_job_dir", "check_checkpoint"]
+
+log = logging.getLogger(__name__)
 
 #: the files of a job (replaced together)
 JOB_FILES = ("records.csv", "summary.json", "tb", "csv", "videos")
@@ -138,7 +141,8 @@ def evaluate(cfg: EvaluateConfig | Mapping[str, Any], out_dir: str | Path, *, bu
         out_dir: the job directory.
         bundle: an already built policy (tests; default: :func:`build_bundle`).
         progress: tqdm bars on stderr while the episodes (episodes done, ETA, success so far) and
-            the videos (simulated steps) run, and one line on stdout when done.
+            the videos (simulated steps) run, and one line when done (stdout; inside a Hydra job
+            through :mod:`logging`, so the job's log holds it too).
 
     Returns:
         the summary dict (also in ``summary.json``).
@@ -215,9 +219,24 @@ def _evaluate(cfg: EvaluateConfig, out_dir: Path, bundle: PolicyBundle | None, p
     write_json(out_dir / "summary.json", result)
     if progress:
         rates = ", ".join(f"{k} {summary[k]:.3f}" for k in ("success", "collision", "timeout"))
-        print(f"[prism-eval] {cfg.method} seed={cfg.seed} {sim_config.setting}: {cfg.episodes} episodes in "
-              f"{run_seconds:.1f} s ({num_envs} envs): {rates} -> {out_dir}")
+        _say(f"[prism-eval] {cfg.method} seed={cfg.seed} {sim_config.setting}: {cfg.episodes} episodes in "
+             f"{run_seconds:.1f} s ({num_envs} envs): {rates} -> {out_dir}")
     return result
+
+
+def _say(line: str) -> None:
+    """The job's one line when done: logged inside a Hydra job (its console and ``<job dir>/cli.log``),
+    printed to stdout when :func:`evaluate` is called from Python."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        in_job = HydraConfig.initialized()
+    except ImportError:
+        in_job = False
+    if in_job:
+        log.info("%s", line)
+    else:
+        print(line, flush=True)
 
 
 def _render(cfg: EvaluateConfig, bundle: PolicyBundle, scenarios, out_dir: Path, logger,

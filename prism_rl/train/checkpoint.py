@@ -10,7 +10,8 @@ there; policy and encoder weights must be finite. Every failure to load is a :cl
 the file and the cause:
 
 - policy checkpoints (``prism-train``: ``<run>/checkpoints/last.pt`` and ``final.pt``): format and
-  version, the entries evaluation needs (:data:`POLICY_ENTRIES`), :func:`slim_payload` copies
+  version, the entries evaluation needs (:data:`POLICY_ENTRIES`; the ``evaluation`` record,
+  :data:`EVALUATION_ENTRY`, when the trainer wrote one), :func:`slim_payload` copies
   without the training-only state, the signature that refuses another variant / encoder / network
   (:func:`check_signature`, :func:`encoder_signature`), :func:`load_policy` for evaluation;
 - encoder checkpoints (``prism-train-encoder``: ``checkpoint_best.pt``): :func:`encoder_payload`,
@@ -45,6 +46,7 @@ __all__ = [
     "POLICY_FORMAT",
     "POLICY_VERSION",
     "POLICY_ENTRIES",
+    "EVALUATION_ENTRY",
     "ENCODER_FORMAT",
     "save_checkpoint",
     "load_tensors",
@@ -64,6 +66,11 @@ POLICY_FORMAT = "prism-rl/policy-checkpoint"
 POLICY_VERSION = 1
 #: the entries :func:`load_policy_checkpoint` requires: what evaluation reads (the rest resumes training)
 POLICY_ENTRIES = ("signature", "model", "config", "counters")
+#: the optional entry that records what evaluation needs to rebuild the policy's env wrapper (variant,
+#: seeds, env mapping, PRISM transforms' options, input scaling, encoder path and signature:
+#: :meth:`prism_rl.train.ppo.PolicyTrainer.evaluation_record`); checkpoints without it are evaluated
+#: through their training ``config``
+EVALUATION_ENTRY = ("evaluation",)
 ENCODER_FORMAT = 1
 #: the entry that holds :func:`prism_rl.io.content_sha256` of the rest of a saved payload
 CHECKSUM_KEY = "content_sha256"
@@ -197,8 +204,9 @@ def load_policy_checkpoint(path: str | os.PathLike, map_location: str | torch.de
 
 def slim_payload(payload: Mapping[str, Any]) -> dict[str, Any]:
     """A loaded checkpoint without its training-only state (optimiser, scheduler, RNGs, episode
-    window): what evaluation reads, about a third of the size; :func:`load_policy_checkpoint` accepts it."""
-    return {k: payload[k] for k in ("format", "version", *POLICY_ENTRIES)}
+    window): what evaluation reads (with the ``evaluation`` record when the checkpoint has one), about a
+    third of the size; :func:`load_policy_checkpoint` accepts it."""
+    return {k: payload[k] for k in ("format", "version", *POLICY_ENTRIES, *EVALUATION_ENTRY) if k in payload}
 
 
 def check_signature(saved: Mapping[str, Any], current: Mapping[str, Any], path: Path) -> None:

@@ -23,9 +23,13 @@ Entry point (Hydra, ``conf/train.yaml``, groups ``env``, ``policy``, ``ppo``)::
     prism-train -m seed=0,1,2 resume=auto            # continue what exists, start the rest
 
 Programmatic use: :func:`train` (a config mapping and a run directory), :class:`PolicyTrainer`.
-Configs: :mod:`prism_rl.train.config`; env and episodes: :mod:`prism_rl.train.rollout`; collectors:
-:mod:`prism_rl.train.collectors`; checkpoint
-I/O: :mod:`prism_rl.train.checkpoint`; benchmarks: :mod:`prism_rl.train.bench`.
+Configs: :mod:`prism_rl.train.config` (the trainer reads :func:`~prism_rl.train.config.resolve`'s
+sizes, never changes the config); env and episodes: :mod:`prism_rl.train.rollout`; collectors:
+:mod:`prism_rl.train.collectors`; the run directory's bookkeeping (resume, RNG states, log trimming,
+clean-up): :mod:`prism_rl.train.rundir`; checkpoint I/O: :mod:`prism_rl.train.checkpoint`;
+benchmarks: :mod:`prism_rl.train.bench`. What the run prints goes through :mod:`logging`
+(``prism_rl.train.ppo``, ``prism_rl.train.rundir``), so Hydra's job log (``<run_dir>/policy.log``)
+holds it; the progress bar is tqdm's, on stdout.
 
 Run directory ``<run_dir>``: ``config.json`` (resolved), ``checkpoints/last.pt`` (every
 ``checkpoint_every`` updates and at the end, written atomically) and ``checkpoints/final.pt``,
@@ -39,8 +43,9 @@ Resume restores model, optimiser, scheduler, counters, RNG states and the recent
 environments start fresh episodes from a seed derived from ``(seed, updates)`` (in-flight episodes
 of the killed run are lost, their frames are not counted twice), and the logger's points written
 after the checkpoint are replaced (TensorBoard events purged, CSV rows dropped; the checkpoint's own
-step is kept) so the curves continue in the same run. :func:`resume_point` says what ``resume`` finds (and refuses another config); nothing is
-written to the run directory before the checkpoint, the encoder, the envs and the network are all built.
+step is kept) so the curves continue in the same run. :func:`~prism_rl.train.rundir.resume_point` says
+what ``resume`` finds (and refuses another config); nothing is written to the run directory before the
+checkpoint, the encoder, the envs and the network are all built.
 A resume is therefore exact in counters, schedules and logs, not in weights (the frames after it differ).
 
 One process per run directory: the trainer holds ``<run_dir>/.lock`` (:mod:`prism_rl.runlock`) from
