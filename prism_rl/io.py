@@ -10,15 +10,17 @@ import errno
 import hashlib
 import io
 import json
+import logging
 import os
 import re
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_torch_save", "file_sha256",
            "content_sha256", "DiskWriteError", "read_jsonl", "remove_stale_temps", "TEMP_PATTERN"]
+
+log = logging.getLogger(__name__)
 
 #: the temporary files of :func:`atomic_write_bytes` (``.<name>.tmp-<pid>``): what a kill mid-write leaves
 TEMP_PATTERN = re.compile(r"^\..+\.tmp-\d+$")
@@ -145,9 +147,8 @@ def read_jsonl(path: str | os.PathLike, *, warn: bool = True) -> list[Any]:
         except ValueError as err:
             if k == len(numbered) - 1:
                 if warn:
-                    print(f"warning: {path}:{number}: dropped a torn last line ({len(line)} characters that "
-                          f"are not a JSON record: {err.msg}; a process was killed while appending it)",
-                          file=sys.stderr)
+                    log.warning("warning: %s:%d: dropped a torn last line (%d characters that are not a JSON "
+                                "record: %s; a process was killed while appending it)", path, number, len(line), err.msg)
                 break
             raise ValueError(f"{path}:{number}: not a JSON record ({err.msg}); only a torn last line is "
                              "dropped, this one is followed by others") from None

@@ -426,6 +426,8 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
     saved, _APP = sys.argv, app
     sys.argv = [saved[0], *argv]
     _STARTED.clear()
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level  # Hydra configures logging; restored afterwards
     try:
         _job()
     except SystemExit as exit_:
@@ -441,6 +443,14 @@ def hydra_app(prog: str, config_name: str, validate: Callable[[dict, Path | None
     finally:
         sys.argv, _APP = saved, None
         _SWEEP_DIRS.clear()
+        for handler in root.handlers[:]:
+            if handler not in handlers:
+                root.removeHandler(handler)
+                handler.close()
+        for handler in handlers:
+            if handler not in root.handlers:
+                root.addHandler(handler)
+        root.setLevel(level)
 
 
 def run_job_task(app: App, dcfg) -> Any:

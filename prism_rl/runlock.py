@@ -19,14 +19,16 @@ from __future__ import annotations
 
 import errno
 import json
+import logging
 import os
 import socket
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 __all__ = ["LOCK_NAME", "RunDirLocked", "RunLock", "lock_holder", "check_unlocked"]
+
+log = logging.getLogger(__name__)
 
 LOCK_NAME = ".lock"
 
@@ -183,9 +185,8 @@ class RunLock:
             _HELD[_key(self.folder)] = self
             if self.took_over is not None:
                 pid = self.took_over.get("pid", "?")
-                print(f"[{self.command}] {self.folder}: took over the lock left by process {pid} "
-                      f"({self.took_over.get('command', 'unknown command')}), which is no longer running",
-                      file=sys.stderr)
+                log.warning("[%s] %s: took over the lock left by process %s (%s), which is no longer running",
+                            self.command, self.folder, pid, self.took_over.get("command", "unknown command"))
             return self
         raise RunDirLocked(f"{self.folder}: could not take {self.path} (it kept being replaced): {self.what}")
 

@@ -24,7 +24,7 @@ LAYERS = {
     "prism_rl.data": 4,
     "prism_rl.train": 5,
     "prism_rl.eval": 6, "prism_rl.headroom": 6,
-    "prism_rl.cli": 7, "prism_rl.bench": 7, "prism_rl.commands": 7,
+    "prism_rl.cli": 7, "prism_rl.bench": 7, "prism_rl.commands": 7, "prism_rl.__main__": 7,
 }
 #: boundaries inside one layer or across it that the layer numbers do not express
 FORBIDDEN = {

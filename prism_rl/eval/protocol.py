@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -39,6 +40,8 @@ import numpy as np
 from prism_rl.io import atomic_write_text, read_jsonl
 
 __all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "summarise", "main"]
+
+log = logging.getLogger(__name__)
 
 #: the final evaluation's rates kept per run
 FINAL_RATES = ("success_rate", "collision_human_rate", "collision_obstacle_rate", "timeout_rate")
@@ -307,8 +310,8 @@ def train_and_evaluate(protocol: ProtocolConfig, config: str, arm: str, seed: in
         trainer.train()
         ev = final_evaluation(trainer, protocol.final_episodes)
         atomic_write_text(final, json.dumps({"frames": trainer.frames, **ev}, indent=1) + "\n")
-    print(f"[robustness] {config} {arm} seed {seed}: held-out success {ev['success_rate']:.3f} "
-          f"({protocol.final_episodes} episodes)", flush=True)
+    log.info("[robustness] %s %s seed %s: held-out success %.3f (%d episodes)", config, arm, seed,
+             ev["success_rate"], protocol.final_episodes)
 
 
 def collect(protocol: ProtocolConfig, runs_dir: Path, configs, arms, seeds) -> dict:
@@ -371,7 +374,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         atomic_write_text(out_dir / "results.md", markdown(summary, protocol, command))
         plot(runs, protocol, out_dir / "curves.png")
         atomic_write_text(out_dir / "curves.csv", curves_csv(runs))
-        print(markdown(summary, protocol, command))
+        print(markdown(summary, protocol, command))  # the command's output: the table (stdout)
     else:
-        print("[robustness] no finished run to report yet")
+        log.info("[robustness] no finished run to report yet")
     return payload

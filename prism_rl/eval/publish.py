@@ -96,8 +96,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--encoder", default=None, help="phase-1 encoder checkpoint of the prism runs")
     args = parser.parse_args(argv)
     for name, path in publish(args.sweep_dir, args.out, args.runs, args.encoder).items():
-        print(f"{name}: {path}")
+        print(f"{name}: {path}")  # the command's output: what it wrote (stdout)
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # python -m prism_rl.eval.publish (= prism-rl publish)
     main()

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import logging
 import math
 import re
 import warnings
@@ -44,6 +45,8 @@ from prism_rl.eval.stats import Interval, interval
 __all__ = ["METHOD_LABELS", "METRIC_LABELS", "EmptyJobWarning", "load_sweep", "check_record_rows", "table2_rows",
            "write_report",
            "learning_curves", "find_training_runs", "curve_source", "main"]
+
+log = logging.getLogger(__name__)
 
 
 class EmptyJobWarning(UserWarning):
@@ -545,14 +548,14 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
     if curves:
         runs = find_training_runs(summaries, run_dirs)
         if not runs:
-            print("[prism-report] learning curves skipped: no training run (config.json + metrics.jsonl) found "
-                  "(pass --runs <run dirs>)")
+            log.warning("[prism-report] learning curves skipped: no training run (config.json + metrics.jsonl) "
+                        "found (pass --runs <run dirs>)")
         else:
             try:
                 learning_curves(runs, out / "learning_curves.png", cfg)
                 written["curves"] = out / "learning_curves.png"
             except ValueError as err:  # runs too short to have logged an episode rate
-                print(f"[prism-report] learning curves skipped: {err}")
+                log.warning("[prism-report] learning curves skipped: %s", err)
     return written
 
 
@@ -587,7 +590,7 @@ def main(argv: list[str] | None = None) -> None:
                            regime=args.regime)
     except (ValueError, FileNotFoundError, FileExistsError) as err:  # bad option, malformed records: nothing written
         parser.exit(2, f"prism-report: error: {err}\n")
-    for name, path in out.items():
+    for name, path in out.items():  # the command's output: what it wrote (stdout)
         print(f"{name}: {path}")
 
 

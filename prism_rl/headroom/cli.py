@@ -48,7 +48,7 @@ def report_main(argv: list[str] | None = None) -> None:
     parser.add_argument("--bootstrap", type=int, default=4000, help="bootstrap replicates of each interval")
     args = parser.parse_args(argv)
     for name, path in write_report(args.sweep_dirs, args.out, n_boot=args.bootstrap).items():
-        print(f"{name}: {path}")
+        print(f"{name}: {path}")  # the command's output: what it wrote (stdout)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,6 +18,7 @@ estimates for ``estimated``).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import time
 from collections.abc import Mapping
@@ -34,6 +35,8 @@ from prism_rl.headroom.planner import CROWD_MODELS, MPCPlanner, PlannerConfig
 from prism_rl.validation import Checker, ConfigError, from_mapping, unknown_fields
 
 __all__ = ["HeadroomConfig", "PlannerPolicy", "run_cell", "check_cell_dir", "sim_config"]
+
+log = logging.getLogger(__name__)
 
 
 def sim_config(env: Mapping[str, Any]):
@@ -211,7 +214,7 @@ def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None
     done = _finished(cfg, out_dir)
     if done is not None:  # a sweep re-run continues where it stopped: finished cells are kept
         if progress:
-            print(f"headroom {cfg.crowd_model}: {out_dir} already holds this cell, kept", flush=True)
+            log.info("headroom %s: %s already holds this cell, kept", cfg.crowd_model, out_dir)
         return done
     torch.set_num_threads(cfg.num_threads)
     t0 = time.perf_counter()
@@ -243,8 +246,8 @@ def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None
         write_json(out / "summary.json", summary)
     if progress:
         m = summary["metrics"]
-        print(f"headroom {cfg.crowd_model} {sim_cfg.setting} vis={sim_cfg.robot_visible_fraction} "
-              f"goal={tuple(sim_cfg.goal_distance)}: success {m['success']:.3f}, collision human "
-              f"{m['collision_human']:.3f} obstacle {m['collision_obstacle']:.3f}, timeout {m['timeout']:.3f} "
-              f"({len(records)} episodes, {seconds:.0f} s)", flush=True)
+        log.info(f"headroom {cfg.crowd_model} {sim_cfg.setting} vis={sim_cfg.robot_visible_fraction} "
+                 f"goal={tuple(sim_cfg.goal_distance)}: success {m['success']:.3f}, collision human "
+                 f"{m['collision_human']:.3f} obstacle {m['collision_obstacle']:.3f}, timeout {m['timeout']:.3f} "
+                 f"({len(records)} episodes, {seconds:.0f} s)")
     return summary

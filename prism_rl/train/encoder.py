@@ -29,6 +29,7 @@ two trainers share is :mod:`prism_rl.train.phase1`; the Table 1 report is :mod:`
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sys
 import time
@@ -74,6 +75,8 @@ __all__ = [
     "retest",
     "train",
 ]
+
+log = logging.getLogger(__name__)
 
 
 def make_encoder(cfg: EncoderTrainConfig, mean: torch.Tensor | None = None, std: torch.Tensor | None = None) -> StandardizedEncoder:
@@ -318,7 +321,7 @@ def _validate(values: dict[str, Any], run_dir: Path | None) -> EncoderTrainConfi
 def _job(cfg: EncoderTrainConfig, _run_dir: Path) -> float:
     summary = train(cfg)
     test = summary["test"]
-    print(json.dumps({"row": summary["row"], "seed": summary["seed"], **test}, indent=2))
+    log.info("test metrics:\n%s", json.dumps({"row": summary["row"], "seed": summary["seed"], **test}, indent=2))
     return float(test["loss/objective"])
 
 

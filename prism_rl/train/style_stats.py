@@ -142,5 +142,5 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, ValueError, FileExistsError, FileNotFoundError) as err:
         print(f"prism-rl encoder-stats: error: {err}", file=sys.stderr)
         return 2
-    print(f"style statistics written to {path}")
+    print(f"style statistics written to {path}")  # the command's output: what it wrote (stdout)
     return 0

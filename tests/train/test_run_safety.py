@@ -23,14 +23,14 @@ HERE = str(Path(__file__).resolve().parent)
 
 def _refused(main, argv, tmp_path, capsys) -> str:
     """Run a command in-process; it must exit with status 2 in the pre-flight and write nothing."""
-    import hydra
+    from prism_rl import launch
 
     def never(*args, **kwargs):
-        pytest.fail(f"{argv}: the pre-flight let it through; Hydra would start the job")
+        pytest.fail(f"{argv}: the pre-flight let it through; Hydra started the job")
 
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.MonkeyPatch.context() as mp, pytest.raises(SystemExit) as exit_info:
-        mp.setattr(hydra, "main", never)
+        mp.setattr(launch, "run_job_task", never)
         main(argv)
     assert exit_info.value.code == 2
     after = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()}
@@ -66,7 +66,7 @@ def holder(tmp_path):
 
 
 def test_a_second_prism_train_on_a_run_in_use_is_refused_and_a_killed_ones_lock_is_taken_over(holder, tmp_path,
-                                                                                              capsys):
+                                                                                              capsys, caplog):
     from prism_rl.train.ppo import main
 
     run_dir, proc = holder
@@ -85,8 +85,7 @@ def test_a_second_prism_train_on_a_run_in_use_is_refused_and_a_killed_ones_lock_
     assert lock_holder(run_dir) is None
     metrics = train(tiny_config("height", run_name="locked"), run_dir, env_factory=fake_env_factory)
     assert metrics["frames"] == 64
-    err = capsys.readouterr().err
-    assert f"took over the lock left by process {proc.pid} (prism-train), which is no longer running" in err
+    assert f"took over the lock left by process {proc.pid} (prism-train), which is no longer running" in caplog.text
     assert not (run_dir / LOCK_NAME).exists()  # a run that ends removes its lock file
     assert (run_dir / "checkpoints" / "final.pt").is_file()
 
@@ -180,24 +179,23 @@ def test_prism_train_resume_auto_of_a_run_without_checkpoint_passes_the_prefligh
         check_run_dir(tiny_config("height", resume=True), run_dir)
 
 
-def test_a_torn_last_log_line_is_dropped_on_resume_with_a_warning(tmp_path, capsys):
+def test_a_torn_last_log_line_is_dropped_on_resume_with_a_warning(tmp_path, caplog):
     run_dir = tmp_path / "run"
     train(tiny_config("height", total_frames=128, eval={"every": 1}), run_dir, env_factory=fake_env_factory)
     for name in ("metrics.jsonl", "eval.jsonl"):  # what a kill during the append leaves
         with open(run_dir / name, "a") as f:
             f.write('{"frames": 192, "updates": 3, "lo')
-    capsys.readouterr()
+    caplog.clear()
     metrics = train(tiny_config("height", total_frames=192, eval={"every": 1}, resume=True), run_dir,
                     env_factory=fake_env_factory)
     assert metrics["frames"] == 192
-    err = capsys.readouterr().err
-    for name in ("metrics.jsonl", "eval.jsonl"):
-        assert f"warning: {run_dir / name}:3: dropped a torn last line" in err
+    for name in ("metrics.jsonl", "eval.jsonl"):  # logged (prism_rl.io), a warning
+        assert f"warning: {run_dir / name}:3: dropped a torn last line" in caplog.text
         rows = [json.loads(line) for line in (run_dir / name).read_text().splitlines()]
         assert [r["frames"] for r in rows] == [64, 128, 192]
 
 
-def test_every_log_reader_drops_a_torn_last_line_and_refuses_a_bad_middle_one(tmp_path, capsys):
+def test_every_log_reader_drops_a_torn_last_line_and_refuses_a_bad_middle_one(tmp_path, caplog):
     from prism_rl.io import read_jsonl
     from prism_rl.train.bench import training_seconds
 
@@ -205,7 +203,7 @@ def test_every_log_reader_drops_a_torn_last_line_and_refuses_a_bad_middle_one(tm
     path.write_text('{"frames": 64, "fps": 64.0}\n{"frames": 128, "fps": 64.0}\n{"frames": 1')
     rows = read_jsonl(path)
     assert [r["frames"] for r in rows] == [64, 128]
-    assert f"{path}:3: dropped a torn last line" in capsys.readouterr().err
+    assert f"{path}:3: dropped a torn last line" in caplog.text
     assert training_seconds(rows) > 0
     path.write_text('{"frames": 64}\n{"fra\n{"frames": 192}\n')
     with pytest.raises(ValueError, match=f"{path}:2: not a JSON record"):
