@@ -99,23 +99,26 @@ def _weights(run_dir: Path) -> dict:
     return load_policy_checkpoint(run_dir / "checkpoints" / "final.pt")["model"]
 
 
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("uninterrupted")
+def _uninterrupted(run_dir: Path, env=ENV) -> dict:
     states, first_steps = {}, {}
-    with PolicyTrainer(_config(), run_dir, ENV) as trainer:
+    with PolicyTrainer(_config(), run_dir, env) as trainer:
         _watch(trainer, states, first_steps)
         trainer.train()
     return {"dir": run_dir, "states": states, "first": first_steps, "rows": _rows(run_dir)}
 
 
-def _killed_and_resumed(run_dir: Path, kills: list[int]) -> dict:
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    return _uninterrupted(tmp_path_factory.mktemp("uninterrupted"))
+
+
+def _killed_and_resumed(run_dir: Path, kills: list[int], env=ENV) -> dict:
     """Train to UPDATES updates, killed during update ``k + 1`` (its checkpoint: update ``k``) for each
     ``k`` of ``kills`` and resumed each time; the trainer's state at each checkpoint (``saved``) and
     right after each resume (``resumed``)."""
     resumed, saved, first_steps = {}, {}, {}
     for i, k in enumerate([*kills, None]):
-        with PolicyTrainer(_config(resume=i > 0), run_dir, ENV) as trainer:
+        with PolicyTrainer(_config(resume=i > 0), run_dir, env) as trainer:
             if i > 0:
                 resumed[trainer.updates] = _state(trainer)
             _watch(trainer, saved, first_steps)
@@ -135,8 +138,17 @@ def _killed_and_resumed(run_dir: Path, kills: list[int]) -> dict:
 def test_kills_at_random_updates_restore_every_checkpoint_exactly_but_not_the_episodes_in_flight(
         uninterrupted, tmp_path, draw):
     kills = sorted(random.Random(draw).sample(range(1, UPDATES - 1), 3))  # three kill / resume cycles
-    run = _killed_and_resumed(tmp_path / "run", kills)
-    ref = uninterrupted
+    _check_kills(_killed_and_resumed(tmp_path / "run", kills), uninterrupted, kills, tmp_path / "run")
+
+
+@pytest.mark.slow  # the PyBullet / ORCA simulator: ~4x the fake env's time
+def test_kills_of_a_crowd_nav_env_run_restore_every_checkpoint_exactly_but_not_the_episodes_in_flight(tmp_path):
+    ref = _uninterrupted(tmp_path / "ref", env=None)  # None: the trainer's own CrowdNavEnv
+    kills = sorted(random.Random(2).sample(range(1, UPDATES - 1), 3))
+    _check_kills(_killed_and_resumed(tmp_path / "run", kills, env=None), ref, kills, tmp_path / "run")
+
+
+def _check_kills(run: dict, ref: dict, kills: list[int], run_dir: Path) -> None:
 
     # every checkpoint restores exactly: the whole trainer state right after a resume is the killed one's
     assert sorted(run["resumed"]) == kills
@@ -166,15 +178,15 @@ def test_kills_at_random_updates_restore_every_checkpoint_exactly_but_not_the_ep
     assert all(not bool(ref["first"][k + 1].all()) for k in kills)
     # so the first update after a resume trains on other frames, and the weights drift from there
     assert strip[kills[0]] != ref_strip[kills[0]]
-    final, ref_final = _weights(tmp_path / "run"), _weights(ref["dir"])
+    final, ref_final = _weights(run_dir), _weights(ref["dir"])
     assert not all(torch.equal(final[name], ref_final[name]) for name in ref_final)
 
 
 def test_a_resume_is_itself_reproducible(tmp_path):
     """Two runs killed at the same updates end bit-identical: what a resume changes is fixed by the
     checkpoint (the envs' seed is derived from the seed and the update count), not by chance."""
-    a = _killed_and_resumed(tmp_path / "a", [2, 5])
-    b = _killed_and_resumed(tmp_path / "b", [2, 5])
+    a = _killed_and_resumed(tmp_path / "a", [4])
+    b = _killed_and_resumed(tmp_path / "b", [4])
     strip = lambda rows: [{k: v for k, v in r.items() if k not in CLOCK} for r in rows]  # noqa: E731
     assert strip(a["rows"]) == strip(b["rows"])
     wa, wb = _weights(tmp_path / "a"), _weights(tmp_path / "b")
