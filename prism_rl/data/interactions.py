@@ -142,7 +142,7 @@ class InteractionDataConfig:
             deployment: ``("agents", "valid")`` (every present human) or ``("agents", "observed")``
             (the humans in the robot's line of sight, the perception-faithful choice: a target needs
             ``T`` observed frames and the gate counts observed agents). Hydra:
-            ``+data.valid_key=[agents,observed]``.
+            ``++data.valid_key=[agents,observed]`` (``++``: whether or not the YAML names the field).
         progress: show a tqdm bar.
         behaviour: :class:`BehaviourConfig`.
     """
