@@ -1,5 +1,5 @@
 # prism-eval: deterministic evaluation episodes of one policy in one setting.
-# Schema: prism_rl.eval.config.EvaluateConfig (evaluate_schema): every field, its default and its meaning
+# Schema: prism_rl.eval.config.EvaluateConfig (schema/evaluate): every field, its default and its meaning
 # are there; this file holds only what differs from it. `prism-eval --cfg job` prints every field.
 #
 #   prism-eval variant=height seed=0                        # the checkpoint of prism-train's run height_train_seed0:
@@ -19,7 +19,7 @@
 # results (another checkpoint, episodes, eval_seed, env) is refused unless overwrite=true; every job's
 # config is checked before anything is written.
 defaults:
-  - evaluate_schema        # prism_rl.eval.config.EvaluateConfig (first: the groups and this file merge into it)
+  - optional schema@_here_: evaluate   # prism_rl.eval.config.EvaluateConfig (first: the groups and this file merge into it)
   - env: train             # the evaluation setting: conf/env/*.yaml
   - regime: default        # conf/regime/*.yaml: default | paper (merged into env)
   - _self_

@@ -16,7 +16,7 @@ defaults:
   - _self_
 
 crowd_model: "true"       # true | nominal | constant_velocity | estimated (prism_rl.headroom.planner.CROWD_MODELS)
-episodes: 300             # scenarios played per cell (the issue's bar: >= 300)
+episodes: 300             # scenarios played per cell (the probe's bar: >= 300)
 eval_seed: 20240601       # scenario list seed (prism-eval's default: the same lists)
 num_envs: 16              # envs stepped together
 num_threads: 1            # torch threads (the encoder of crowd_model=estimated)

@@ -1,5 +1,5 @@
 # prism-train: PPO for the HEIGHT / PRISM / oracle navigation policy.
-# Schema: prism_rl.train.config.TrainConfig (train_schema): every field, its default and its meaning are
+# Schema: prism_rl.train.config.TrainConfig (schema/train): every field, its default and its meaning are
 # there; this file holds only what differs from it. `prism-train --cfg job` prints every field.
 #   prism-train policy=height                      # geometry-only baseline
 #   prism-train policy=prism encoder.checkpoint=PATH
@@ -7,7 +7,7 @@
 #   prism-train run_name=NAME resume=true          # continue a killed run from its last checkpoint
 #   prism-train collector=async ppo.lr=1e-4 eval.every=10 logger=csv   # any field, no `+` needed
 defaults:
-  - train_schema        # prism_rl.train.config.TrainConfig (first: the groups and this file merge into it)
+  - optional schema@_here_: train   # prism_rl.train.config.TrainConfig (first: the groups and this file merge into it)
   - env: train          # conf/env/*.yaml: setting + SimConfig overrides (`+env.<field>=...` adds one)
   - regime: default     # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - policy: height      # height | prism | oracle | oracle_vis | vis (conf/policy/)

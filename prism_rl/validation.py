@@ -385,20 +385,24 @@ def normalize(obj: Any, prefix: str = "", skip: Iterable[str] = ()) -> Any:
 
 
 # ============================================================================ Hydra schemas
-def schema(cls, name: str | None = None, skip: Iterable[str] = (), nested: Mapping[str, type] | None = None):
+def schema(cls, name: str | None = None, skip: Iterable[str] = (), nested: Mapping[str, type] | None = None,
+           extra: Mapping[str, Any] | None = None):
     """A Hydra / OmegaConf structured-config schema of the config dataclass ``cls``: the same field
     names and defaults (read from ``cls``, so each default lives in one place), every leaf typed
     ``Any`` so the values reach the config's own checks (:class:`Checker`: ``2e8`` for an int, ``yes``
     refused for a bool, messages naming the field) instead of OmegaConf's conversions. Mapping fields
     stay open mappings (``Dict[str, Any]``); fields holding a config dataclass (or named in ``nested``)
-    get that dataclass's schema. ``skip`` leaves fields out.
+    get that dataclass's schema (a ``nested`` value that is already a schema is used as it is). ``skip``
+    leaves fields out; ``extra`` adds fields (name -> default) that the YAML layout holds beside the
+    dataclass's (``data.build_if_missing`` of ``prism-train-encoder``).
 
     With the schema at the top of a YAML file's defaults list, every field can be overridden without
     ``+``, an unknown key is refused by Hydra (naming it), and ``--cfg job`` shows every field.
     """
     import copy
 
-    key = (cls, name, tuple(skip), tuple(sorted((nested or {}).items(), key=lambda kv: kv[0])))
+    key = (cls, name, tuple(skip), tuple(sorted((nested or {}).items(), key=lambda kv: kv[0])),
+           tuple(sorted((extra or {}).items())))
     if key in _SCHEMAS:  # one class per config: a nested schema merges into the one its parent names
         return _SCHEMAS[key]
     nested = dict(nested or {})
@@ -419,7 +423,7 @@ def schema(cls, name: str | None = None, skip: Iterable[str] = (), nested: Mappi
         if sub is None and isinstance(hints.get(f.name), type) and dataclasses.is_dataclass(hints[f.name]):
             sub = hints[f.name]
         if sub is not None:
-            node = schema(sub)
+            node = sub if sub in _SCHEMAS.values() else schema(sub)
             fields.append((f.name, node, dataclasses.field(default_factory=node)))
         elif isinstance(value, Mapping):
             fields.append((f.name, typing.Dict[str, Any],
@@ -428,6 +432,7 @@ def schema(cls, name: str | None = None, skip: Iterable[str] = (), nested: Mappi
             fields.append((f.name, Any, dataclasses.field(default_factory=lambda v=list(value): copy.deepcopy(v))))
         else:
             fields.append((f.name, Any, dataclasses.field(default=value)))
+    fields += [(k, Any, dataclasses.field(default=v)) for k, v in (extra or {}).items()]
     _SCHEMAS[key] = dataclasses.make_dataclass(name or f"{cls.__name__}Schema", fields)
     return _SCHEMAS[key]
 

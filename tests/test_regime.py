@@ -5,8 +5,8 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 
-import prism_rl.eval.config  # noqa: F401  (registers evaluate_schema)
-import prism_rl.train.config  # noqa: F401  (registers train_schema)
+import prism_rl.eval.config  # noqa: F401  (registers schema/evaluate)
+import prism_rl.train.config  # noqa: F401  (registers schema/train)
 from prism_rl import CONF_DIR
 from prism_rl.data.interactions import config_from_dict, regime_argv
 from prism_rl.envs import CrowdNavEnv

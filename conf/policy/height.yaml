@@ -5,7 +5,7 @@
 # apart from the per-human input row. Its input sizes come from the env and the encoder:
 # policy.lidar_rays follows env.lidar_rays, policy.style_dim the encoder checkpoint (policy=prism).
 defaults:
-  - schema              # prism_rl.models.height.HeightConfig
+  - optional /schema@_here_: policy   # prism_rl.models.height.HeightConfig
   - _self_
 
 variant: height            # height | prism | oracle | oracle_vis | vis

@@ -12,5 +12,5 @@
 # - critic_coeff 0.25: the same effective value weight as HEIGHT (0.5 x 0.5 MSE).
 # ppo=epochs4 is the 4 x 4 preset docs/results and docs/results_paper were trained with.
 defaults:
-  - schema              # prism_rl.train.config.PPOConfig
+  - optional /schema@_here_: ppo   # prism_rl.train.config.PPOConfig
   - _self_

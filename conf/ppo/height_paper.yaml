@@ -2,7 +2,7 @@
 # total_frames=200000000 for the paper's budget (about 50 h on HEIGHT's 24-core + RTX 4090 machine; far out
 # of reach on 2 CPU cores).
 defaults:
-  - schema              # prism_rl.train.config.PPOConfig
+  - optional /schema@_here_: ppo   # prism_rl.train.config.PPOConfig
   - _self_
 
 num_envs: 28            # HEIGHT: 28 parallel envs

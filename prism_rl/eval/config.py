@@ -1,8 +1,8 @@
 """Typed configs of evaluation, statistics and reporting.
 
 Every number the evaluation code reads lives here, with its default and its meaning;
-:class:`EvaluateConfig` is the schema ``evaluate_schema`` in Hydra's ``ConfigStore``, which
-``conf/evaluate.yaml`` names first in its defaults list (the file holds only what differs).
+:class:`EvaluateConfig` is the schema ``schema/evaluate`` in Hydra's ``ConfigStore``, which
+``conf/evaluate.yaml`` names first in its defaults list (``optional schema@_here_: evaluate``) (the file holds only what differs).
 :meth:`EvaluateConfig.from_dict` validates a (Hydra) mapping before any work and names the offending
 field and the allowed values; validation changes nothing.
 """
@@ -450,11 +450,11 @@ class EvaluateConfig:
 
 
 def register_schemas() -> None:
-    """Store ``evaluate_schema`` (:class:`EvaluateConfig`) in Hydra's ``ConfigStore``: the first entry of
+    """Store ``schema/evaluate`` (:class:`EvaluateConfig`) in Hydra's ``ConfigStore``: the first entry of
     ``conf/evaluate.yaml``'s defaults list. Done when this module is imported (Hydra installed)."""
     from prism_rl.validation import register_schema
 
-    register_schema("evaluate_schema", EvaluateConfig)
+    register_schema("evaluate", EvaluateConfig, group="schema")
 
 
 try:

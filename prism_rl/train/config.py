@@ -2,9 +2,11 @@
 
 The dataclasses here hold every default: :class:`TrainConfig` (with :class:`PPOConfig`,
 :class:`PeriodicEvalConfig`, :class:`EncoderRef` and :class:`~prism_rl.models.height.HeightConfig`)
-is registered in Hydra's ``ConfigStore`` as the schema ``train_schema`` (``ppo/schema`` and
-``policy/schema`` for the groups), which ``conf/train.yaml`` names first in its defaults list; the
-YAML files hold only what differs from these defaults. ``prism-train --cfg job`` shows every field.
+is registered in Hydra's ``ConfigStore`` as the schema ``schema/train`` (``schema/ppo`` and
+``schema/policy`` for the groups), which ``conf/train.yaml`` names first in its defaults list
+(``optional schema@_here_: train``: a composition by code that never imported this module still
+works, with the dataclasses' defaults filled in by :meth:`TrainConfig.from_dict`); the YAML files
+hold only what differs from these defaults. ``prism-train --cfg job`` shows every field.
 
 :meth:`TrainConfig.from_dict` builds and validates a resolved Hydra mapping before any work is done;
 every error names the field, the value and the allowed values, and validation never changes the
@@ -498,12 +500,13 @@ def resolve(cfg: TrainConfig, *, lidar_rays: int | None = None, style_dim: int |
 
 
 def register_schemas() -> None:
-    """Store the schemas of ``conf/train.yaml`` in Hydra's ``ConfigStore``: ``train_schema``
-    (:class:`TrainConfig`), ``ppo/schema`` (:class:`PPOConfig`) and ``policy/schema``
-    (:class:`~prism_rl.models.height.HeightConfig`). Done when this module is imported (Hydra installed)."""
-    register_schema("train_schema", TrainConfig)
-    register_schema("schema", PPOConfig, group="ppo")
-    register_schema("schema", HeightConfig, group="policy")
+    """Store the schemas of ``conf/train.yaml`` in Hydra's ``ConfigStore`` (group ``schema``): ``train``
+    (:class:`TrainConfig`), ``ppo`` (:class:`PPOConfig`, named by ``conf/ppo/*.yaml``) and ``policy``
+    (:class:`~prism_rl.models.height.HeightConfig`, named by ``conf/policy/height.yaml``). Done when this
+    module is imported (Hydra installed)."""
+    register_schema("train", TrainConfig, group="schema")
+    register_schema("ppo", PPOConfig, group="schema")
+    register_schema("policy", HeightConfig, group="schema")
 
 
 try:

@@ -31,6 +31,7 @@ __all__ = [
     "OBJECTIVE_ROWS",
     "RECON_UNITS",
     "config_from_dict",
+    "register_schemas",
     "t4p_config",
 ]
 
@@ -280,3 +281,24 @@ def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
         encoder=encoder, model=model, **built,
     )
     return normalize(cfg, skip=("data", *sub)).validate()
+
+
+def register_schemas() -> None:
+    """Store ``schema/train_encoder`` in Hydra's ``ConfigStore``: :class:`EncoderTrainConfig` in the layout of
+    ``conf/train_encoder.yaml`` (``data:`` is :class:`~prism_rl.data.InteractionDataConfig` with
+    ``build_if_missing`` and ``overwrite``, the trainer's ``build_if_missing`` / ``overwrite_data``).
+    Done when this module is imported (Hydra installed); the YAML names it ``optional``, so
+    ``prism-build-interactions`` (which reads the ``data:`` section only) composes the file without it."""
+    from prism_rl.validation import register_schema, schema
+
+    top = EncoderTrainConfig()
+    data = schema(InteractionDataConfig, name="InteractionDataSchema",
+                  extra={"build_if_missing": top.build_if_missing, "overwrite": top.overwrite_data})
+    register_schema("train_encoder", EncoderTrainConfig, group="schema", skip=("build_if_missing", "overwrite_data"),
+                    nested={"data": data})
+
+
+try:
+    register_schemas()
+except ImportError:  # no Hydra (the core install): nothing composes conf/ then
+    pass

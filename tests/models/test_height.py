@@ -261,11 +261,14 @@ def test_bad_config_messages():
         HeightActorCritic(HeightConfig(), action_spec=Categorical(5))
 
 
-def test_yaml_mirrors_dataclass():
+def test_policy_yaml_names_its_schema_and_holds_only_the_variant():
+    """The defaults live in HeightConfig (Hydra's schema/policy); tests/train/test_config_schema.py checks
+    what the policy files compose to."""
     yaml = pytest.importorskip("yaml")
     conf = Path(__file__).resolve().parents[2] / "conf" / "policy"
     base = yaml.safe_load((conf / "height.yaml").read_text())
-    assert HeightConfig.from_dict(base).to_dict() == HeightConfig().to_dict()
+    assert base.pop("defaults") == [{"optional /schema@_here_": "policy"}, "_self_"]
+    assert base == {"variant": "height"} and HeightConfig.from_dict(base).to_dict() == HeightConfig().to_dict()
     for variant in ("prism", "oracle"):
         extra = yaml.safe_load((conf / f"{variant}.yaml").read_text())
         assert extra["defaults"] == ["height", "_self_"]

@@ -190,3 +190,62 @@ def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monk
     assert newer == {k: v for k, v in flatten_hparams(TrainConfig().to_dict()).items() if k in newer}
     # and the saved config itself validates as a TrainConfig (the evaluation of older checkpoints reads it)
     assert TrainConfig.from_dict(saved).ppo.epochs == 4
+
+
+# ================================================================== prism-train-encoder
+def _composed_encoder(overrides=()) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import prism_rl.train.encoder_config  # noqa: F401  (registers schema/train_encoder)
+    from prism_rl import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_container(compose(config_name="train_encoder", overrides=list(overrides)), resolve=True)
+
+
+def test_train_encoder_yaml_composes_to_the_dataclass_defaults_plus_its_documented_differences():
+    from prism_rl.train.encoder_config import EncoderTrainConfig, config_from_dict
+
+    composed = _composed_encoder()
+    cfg = config_from_dict({**composed, "out_dir": "run"})
+    default = EncoderTrainConfig()
+    expected = dataclasses.replace(
+        default, out_dir="run",
+        objective=dataclasses.replace(default.objective, recon_weight=5.0),  # train_encoder.yaml's one weight
+        data=dataclasses.replace(default.data, env={"regime": "default"}),
+        encoder={"d_model": 64, "heads": 2, "layers": 1, "D": 128, "dropout": 0.0, "ffn_dim": 128,
+                 "head_hidden": 128, "decoder_hidden": 128, "regressor_hidden": 64},
+        model={"name": "prism", "row": "full", "label": "Full Model (PRISM)"})
+    assert cfg == expected
+    # every field is in the composed config: data holds the dataset's fields and the trainer's two switches
+    assert set(composed) == {f.name for f in dataclasses.fields(EncoderTrainConfig)} - {"build_if_missing",
+                                                                                       "overwrite_data"}
+    from prism_rl.data import InteractionDataConfig
+
+    assert set(composed["data"]) == {f.name for f in dataclasses.fields(InteractionDataConfig)} | {
+        "build_if_missing", "overwrite"}
+    overridden = config_from_dict({**_composed_encoder(["data.stride=5", "eval.rank_subset=100", "log.every_steps=7",
+                                                        "data.build_if_missing=true"]), "out_dir": "run"})
+    assert (overridden.data.stride, overridden.eval.rank_subset, overridden.log.every_steps) == (5, 100, 7)
+    assert overridden.build_if_missing
+
+
+def test_prism_build_interactions_composes_the_file_without_the_trainers_schema():
+    """The dataset builder (a lower layer than the trainer) reads the data: section; the schema is named
+    `optional`, so the file composes without it, to the same dataset config."""
+    import subprocess
+    import sys
+
+    code = ("import sys, json\nfrom hydra import compose, initialize_config_dir\nfrom omegaconf import OmegaConf\n"
+            "from prism_rl import CONF_DIR\nfrom prism_rl.data.interactions import _build_config\n"
+            "with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):\n"
+            "    v = OmegaConf.to_container(compose('train_encoder', overrides=['data.path=/nonexistent/ds']), resolve=True)\n"
+            "assert 'prism_rl.train.encoder_config' not in sys.modules\n"
+            "print(json.dumps(_build_config(v)[0].generation_dict(), default=str))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    from prism_rl.data.interactions import _build_config
+
+    with_schema = _build_config(_composed_encoder(["data.path=/nonexistent/ds"]))[0].generation_dict()
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == json.loads(json.dumps(with_schema, default=str))
