@@ -281,7 +281,13 @@ def check_config_dir(path: str | os.PathLike, config_name: str) -> Path:
                                 f"folder of Hydra configs: {config_name}.yaml and/or config groups)")
     primary = _config_dir() / f"{config_name}.yaml"
     defaults = OmegaConf.to_container(OmegaConf.load(primary)).get("defaults", []) if primary.is_file() else []
-    groups = [next(iter(entry)) for entry in defaults if isinstance(entry, dict)] + ["hydra"]
+    groups = []
+    for entry in defaults:  # "env: train", "optional schema@_here_: train", "regime@data.env: default"
+        if isinstance(entry, dict):
+            group = next(iter(entry)).split()[-1].split("@")[0]
+            if (_config_dir() / group).is_dir() and group not in groups:  # a folder of configs, not a schema
+                groups.append(group)
+    groups.append("hydra")
     if not (folder / f"{config_name}.yaml").is_file() and not any((folder / g).is_dir() for g in groups):
         raise ValueError(f"--config-dir={str(path)!r} holds neither {config_name}.yaml nor any of the config groups "
                          f"{', '.join(g + '/' for g in groups)} (expected a Hydra config tree like the packaged "
