@@ -19,7 +19,7 @@
 # results (another checkpoint, episodes, eval_seed, env) is refused unless overwrite=true; every job's
 # config is checked before anything is written.
 defaults:
-  - optional schema@_here_: evaluate   # prism_rl.eval.config.EvaluateConfig (first: the groups and this file merge into it)
+  - schema/evaluate@_here_   # prism_rl.eval.config.EvaluateConfig (first: the groups and this file merge into it)
   - env: train             # the evaluation setting: conf/env/*.yaml
   - regime: default        # conf/regime/*.yaml: default | paper (merged into env)
   - _self_

@@ -7,7 +7,7 @@
 #   prism-train run_name=NAME resume=true          # continue a killed run from its last checkpoint
 #   prism-train collector=async ppo.lr=1e-4 eval.every=10 logger=csv   # any field, no `+` needed
 defaults:
-  - optional schema@_here_: train   # prism_rl.train.config.TrainConfig (first: the groups and this file merge into it)
+  - schema/train@_here_   # prism_rl.train.config.TrainConfig (first: the groups and this file merge into it)
   - env: train          # conf/env/*.yaml: setting + SimConfig overrides (`+env.<field>=...` adds one)
   - regime: default     # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - policy: height      # height | prism | oracle | oracle_vis | vis (conf/policy/)

@@ -2,7 +2,7 @@
 
 Every number the evaluation code reads lives here, with its default and its meaning;
 :class:`EvaluateConfig` is the schema ``schema/evaluate`` in Hydra's ``ConfigStore``, which
-``conf/evaluate.yaml`` names first in its defaults list (``optional schema@_here_: evaluate``) (the file holds only what differs).
+``conf/evaluate.yaml`` names first in its defaults list (``schema/evaluate@_here_``) (the file holds only what differs).
 :meth:`EvaluateConfig.from_dict` validates a (Hydra) mapping before any work and names the offending
 field and the allowed values; validation changes nothing.
 """

@@ -4,9 +4,8 @@ The dataclasses here hold every default: :class:`TrainConfig` (with :class:`PPOC
 :class:`PeriodicEvalConfig`, :class:`EncoderRef` and :class:`~prism_rl.models.height.HeightConfig`)
 is registered in Hydra's ``ConfigStore`` as the schema ``schema/train`` (``schema/ppo`` and
 ``schema/policy`` for the groups), which ``conf/train.yaml`` names first in its defaults list
-(``optional schema@_here_: train``: a composition by code that never imported this module still
-works, with the dataclasses' defaults filled in by :meth:`TrainConfig.from_dict`); the YAML files
-hold only what differs from these defaults. ``prism-train --cfg job`` shows every field.
+(``schema/train@_here_``; the group files name theirs ``optional``); the YAML files hold only what
+differs from these defaults. ``prism-train --cfg job`` shows every field.
 
 :meth:`TrainConfig.from_dict` builds and validates a resolved Hydra mapping before any work is done;
 every error names the field, the value and the allowed values, and validation never changes the
