@@ -19,5 +19,6 @@ configs:
   timeaware: [ppo.time_limit=terminal, policy.time_input=true]  # a timeout ends the task; the robot knows the time left
   lr1e-4: [ppo.lr=1.0e-4, ppo.max_grad_norm=1.0]          # a smaller step, a looser gradient clip
   scaled: [policy.input_scaling=standard]                 # every input column on one scale
+  lrconst: [ppo.lr_schedule=constant]                     # no decay: lr 3e-4 to the end of the short budget
   combined: [ppo.reward_scaling=true, ppo.clip_value=false, ppo.time_limit=terminal, policy.time_input=true,
              policy.input_scaling=standard]

@@ -32,8 +32,7 @@ from prism_rl.transforms._common import BACKENDS
 
 __all__ = ["main"]
 
-#: the bars on the 2-core development machine (issue 14; the earlier 70 % of the bare env with the
-#: real encoder is retired)
+#: the bars on the 2-core development machine
 BOOKKEEPING_BAR = 0.92  # env steps/s with the transforms around a zero-cost encoder over the bare env's
 IN_ENV_BAR = 0.90  # the encoder's targets/s inside the env over one call on the same inputs
 ENCODER_BAR = 10_000  # targets/s in one batched call

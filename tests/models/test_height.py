@@ -287,7 +287,7 @@ def test_outputs_do_not_depend_on_batch_neighbours(variant):
 
 
 def _crowd_reference(emb, r, rows, valid):
-    """The crowd vector through ``nn.MultiheadAttention`` on every padded row (before issue 14)."""
+    """The crowd vector through ``nn.MultiheadAttention`` on every padded row (the reference computation)."""
     m, k = valid.reshape(-1, valid.shape[-1]).shape
     h = emb.human_embed(rows).reshape(m, k, -1)
     valid_flat = valid.reshape(m, k)

@@ -711,7 +711,7 @@ def test_publish_copies_records_slims_checkpoints_and_reports(tmp_path):
         publish(sweep, out, runs=[tmp_path])
 
 
-# ============================================================================ collectors (issue 14)
+# ============================================================================ collectors
 def test_collector_config_is_checked_before_work(tmp_path):
     from prism_rl.train.collectors import check_collector, local_processes
 

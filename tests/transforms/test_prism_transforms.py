@@ -163,7 +163,7 @@ def test_observed_validity_keeps_only_what_the_robot_saw():
         env.close()
 
 
-# ------------------------------------------------ history_output="when_encoding" (issue 14)
+# ------------------------------------------------ history_output="when_encoding"
 def _rollouts(make_env, steps, **kw):
     """The same seeded rollout with the default and the lean history output."""
     out = []
