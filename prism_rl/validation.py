@@ -51,6 +51,7 @@ from typing import Any
 
 __all__ = [
     "ConfigError",
+    "MissingFilesError",
     "MachineError",
     "UnknownFieldError",
     "Checker",
@@ -81,6 +82,14 @@ class ConfigError(ValueError):
     def prefixed(self, prefix: str) -> "ConfigError":
         """The same error with every field name under ``prefix`` (``dt`` -> ``env.dt``)."""
         return type(self)([prefix + p for p in self.problems])
+
+
+class MissingFilesError(ConfigError, FileNotFoundError):
+    """Config values that name files missing on this machine, and nothing else wrong.
+
+    Also a ``FileNotFoundError``: the pre-flight of a launcher that runs its jobs on other machines
+    leaves such a config to the job, which checks the files where they are read.
+    """
 
 
 class UnknownFieldError(ConfigError, TypeError):
@@ -251,6 +260,7 @@ class Checker:
         self.prefix = prefix
         self.problems: list[str] = []
         self._bad: set[str] = set()
+        self._missing: set[str] = set()  # the problems that are a file missing on this machine
 
     # ------------------------------------------------------------------ basics
     def value(self, name: str) -> Any:
@@ -273,9 +283,26 @@ class Checker:
             self.fail(name, allowed)
         return bool(cond)
 
+    def missing_file(self, name: str, value: Any = dataclasses.MISSING) -> None:
+        """Record ``<prefix><name>=<value>: no such file``, a problem of this machine's files (see
+        :class:`MissingFilesError`)."""
+        before = len(self.problems)
+        self.fail(name, ": no such file", value)
+        self._missing.update(self.problems[before:])
+
+    def note(self, problem: str, missing_file: bool = False) -> None:
+        """Record a problem written in full (``<field>=<value> ...``); ``missing_file``: it is a file
+        missing on this machine (see :class:`MissingFilesError`)."""
+        self.problems.append(problem)
+        if missing_file:
+            self._missing.add(problem)
+
     def add(self, error: ConfigError, prefix: str = "") -> None:
         """Take over the problems of a nested config's error (their names get ``prefix``)."""
-        self.problems.extend(self.prefix + prefix + p for p in error.problems)
+        taken = [self.prefix + prefix + p for p in error.problems]
+        self.problems.extend(taken)
+        if isinstance(error, MissingFilesError):
+            self._missing.update(taken)
 
     def nested(self, name: str) -> None:
         """Validate the dataclass in field ``name`` (its ``validate(prefix=...)``), collecting its problems."""
@@ -284,6 +311,8 @@ class Checker:
             sub.validate(prefix=f"{self.prefix}{name}.")
         except ConfigError as err:
             self.problems.extend(err.problems)
+            if isinstance(err, MissingFilesError):
+                self._missing.update(err.problems)
             self._bad.add(name)
 
     def ok(self, *names: str) -> bool:
@@ -293,7 +322,8 @@ class Checker:
     def done(self) -> None:
         """Raise every recorded problem at once."""
         if self.problems:
-            raise ConfigError(self.problems)
+            missing = all(p in self._missing for p in self.problems)
+            raise (MissingFilesError if missing else ConfigError)(self.problems)
 
     # ------------------------------------------------------------------- types
     def types(self, skip: Iterable[str] = (), write: bool = True) -> "Checker":

@@ -207,6 +207,27 @@ def test_a_file_missing_here_is_left_to_a_launcher_that_runs_elsewhere(tmp_path)
     assert "(nothing was written)" in local.stderr
 
 
+@pytest.mark.parametrize("argv,message", [
+    (["train", "-m", "policy=prism", "encoder.checkpoint=/cluster/enc.pt"],
+     "encoder.checkpoint='/cluster/enc.pt': no such file"),
+    (["eval", "-m", "variant=height", "checkpoint=/cluster/final.pt"], "checkpoint='/cluster/final.pt': no such file"),
+])
+def test_config_values_naming_files_missing_here_are_left_to_a_launcher_that_runs_elsewhere(tmp_path, argv, message):
+    """A config value that names a file only the compute node has (the encoder of policy=prism, the
+    checkpoint prism-eval reads): submitted with a warning; refused before anything is written with a
+    launcher that runs the jobs here; refused when anything else is wrong too."""
+    out = _run_without_cuda(tmp_path, [*argv, f"hydra.sweep.dir={tmp_path / 'sweep'}", LAUNCHER])
+    assert out.returncode == 0, out.stderr
+    assert message in out.stdout + out.stderr and "the job checks it on the machine that runs it" in out.stdout + out.stderr
+    assert len((tmp_path / "submitted.jsonl").read_text().splitlines()) == 1
+    (tmp_path / "submitted.jsonl").unlink()
+    local = _run_without_cuda(tmp_path, [*argv, f"hydra.sweep.dir={tmp_path / 'sweep'}"])
+    assert local.returncode == 2 and message in local.stderr
+    also_bad = _run_without_cuda(tmp_path, [*argv, "seed=-1", f"hydra.sweep.dir={tmp_path / 'sweep2'}", LAUNCHER])
+    assert also_bad.returncode == 2 and "seed=-1" in also_bad.stderr
+    assert not (tmp_path / "submitted.jsonl").exists() and not (tmp_path / "sweep2").exists()
+
+
 def test_a_sweeper_that_picks_its_jobs_while_it_runs_is_checked_value_by_value(tmp_path):
     """Another sweeper than Hydra's basic one: each value of each discrete sweep is checked before it
     starts, so a bad one is refused with nothing written."""

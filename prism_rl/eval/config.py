@@ -422,14 +422,16 @@ class EvaluateConfig:
                 c.add(err)
         if self.variant in CHECKPOINT_VARIANTS:
             problem = self.checkpoint_problem()
-            if problem is not None:
-                c.problems.append(f"checkpoint={problem}")
+            if problem is not None:  # a missing file unless two runs were found
+                missing = not any(Path(path).is_file() for path, _ in self.checkpoint_candidates())
+                c.note(f"checkpoint={problem}", missing_file=missing)
         elif c.ok("variant"):
             c.require(self.checkpoint is None, "checkpoint",
                       f"given, but variant={self.variant} is a reference policy and takes no checkpoint")
         if self.encoder_checkpoint is not None:
             c.require(self.variant == "prism", "encoder_checkpoint", "is only read for variant=prism")
-            c.require(Path(self.encoder_checkpoint).is_file(), "encoder_checkpoint", ": no such file")
+            if not Path(self.encoder_checkpoint).is_file():
+                c.missing_file("encoder_checkpoint")
         c.done()
         return self
 

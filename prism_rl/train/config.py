@@ -392,7 +392,7 @@ class TrainConfig:
                    "(or encoder.untrained=true for a smoke test with a random encoder)", None)
         if self.policy.variant == "prism" and self.encoder.checkpoint is not None and not Path(
                 self.encoder.checkpoint).is_file():
-            c.fail("encoder.checkpoint", ": no such file", self.encoder.checkpoint)
+            c.missing_file("encoder.checkpoint", self.encoder.checkpoint)
         elif (self.policy.variant == "prism" and self.encoder.checkpoint is not None
               and self.policy.input_scaling == "standard"):
             from prism_rl.train.checkpoint import CheckpointError
