@@ -56,8 +56,9 @@ def test_links_and_paths_exist(doc):
 
 
 def test_nothing_points_outside_the_repository():
+    outside = "../" + "shared"  # the folder beside a development checkout, not in a user's clone
     for doc in DOCS:
-        assert "../shared" not in doc.read_text(), doc
+        assert outside not in doc.read_text(), doc
 
 
 def test_ci_runs_the_readme_commands():
