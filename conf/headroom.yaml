@@ -1,4 +1,7 @@
-# prism-rl headroom: the model-predictive planner under one crowd model (prism_rl.headroom.probe.HeadroomConfig).
+# prism-rl headroom: the model-predictive planner under one crowd model.
+# Schema: prism_rl.headroom.probe.HeadroomConfig (schema/headroom; planner: is
+# prism_rl.headroom.planner.PlannerConfig): every field, its default and its meaning are there; this file
+# holds only what differs from it. `prism-rl headroom --cfg job` prints every field.
 # Every crowd model plays the same scenario list (eval_seed), so cells pair episode by episode.
 #
 #   prism-rl headroom crowd_model=nominal                         # one cell, 300 episodes of `train`
@@ -11,33 +14,10 @@
 #
 # Hydra reads the bare word `true` as a boolean: crowd_model=true is taken as the model "true".
 defaults:
+  - schema/headroom@_here_   # prism_rl.headroom.probe.HeadroomConfig (first: the groups and this file merge into it)
   - env: train            # the density setting: conf/env/*.yaml
   - regime: default       # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - _self_
-
-crowd_model: "true"       # true | nominal | constant_velocity | estimated (prism_rl.headroom.planner.CROWD_MODELS)
-episodes: 300             # scenarios played per cell (the probe's bar: >= 300)
-eval_seed: 20240601       # scenario list seed (prism-eval's default: the same lists)
-num_envs: 16              # envs stepped together
-num_threads: 1            # torch threads (the encoder of crowd_model=estimated)
-encoder_checkpoint: docs/results/checkpoints/encoder.pt   # crowd_model=estimated: the PRISM encoder
-prism: {}                 # keyword arguments of prism_rl.transforms.prism_transforms (estimated only)
-
-planner:                  # prism_rl.headroom.planner.PlannerConfig (every field documented there)
-  horizon: 20             # steps of 0.1 s: 2 s
-  replan_every: 2
-  v_targets: [0.0, 0.25, 0.5]
-  w_targets: [-1.0, -0.4, 0.0, 0.4, 1.0]
-  prediction: shared      # shared (one crowd rollout, robot on its previous plan) | per_candidate (16x the ORCA cost)
-  discount: 0.95
-  nominal_mu: 0.5
-  collision_margin: 0.12
-  grid_resolution: 0.1
-  field_clearance: 0.1
-  field_penalty: 4.0
-  field_blocked: 1000.0
-  tile_spacing: 30.0
-  visibility: known       # known: told who sees the robot | unknown: every human gets the prior's more likely label
 
 sweep_name: default
 cell: ${crowd_model_name:${crowd_model}}_${env_tag:${env}}   # e.g. true_train_vis0.2_goal7-9, nominal_more_crowded_paper

@@ -1,13 +1,16 @@
 # prism-train-encoder: phase 1 of PRISM (paper sections 3.2 and 4.3, Table 1).
 # Schema: prism_rl.train.encoder_config.EncoderTrainConfig (schema/train_encoder; data: is
-# prism_rl.data.InteractionDataConfig plus build_if_missing / overwrite): every field, its default and its
-# meaning are there; this file holds only what differs from it. `prism-train-encoder --cfg job` prints every field.
+# prism_rl.data.InteractionDataConfig plus build_if_missing / overwrite, schema/interaction_data): every
+# field, its default and its meaning are there; this file holds only what differs from it (and seed /
+# progress, which the run directory and data.progress read when prism-build-interactions composes the
+# file without the trainer's schema). `prism-train-encoder --cfg job` prints every field.
 # One row:       prism-train-encoder objective=rnc_reg seed=1
 # Table 1:       prism-train-encoder -m objective=full,recon_only,reg_only,rnc_only,recon_reg,rnc_reg,recon_rnc seed=0,1,2
 # T4P baseline:  prism-train-encoder -m model=t4p seed=0,1,2   (conf/model/t4p.yaml)
 # Dataset only:  prism-build-interactions            (reads the data: section, e.g. data.num_samples=20000)
 defaults:
   - optional schema@_here_: train_encoder   # prism_rl.train.encoder_config.EncoderTrainConfig
+  - schema@data: interaction_data           # its data: section alone (prism-build-interactions reads only that)
   - objective: full
   - regime@data.env: default   # conf/regime/*.yaml into data.env: default | paper
   - model: prism          # prism | t4p (conf/model/)
@@ -21,35 +24,9 @@ progress: true            # tqdm bars (data.progress follows it)
 objective:
   recon_weight: 5.0       # on the Recon MSE in metres / m/s (mean over T x 4); the paper's 1.0 is on a scale it does not state (docs/table1)
 
-# prism_rl.data.InteractionDataConfig (+ build_if_missing / overwrite). Listed in full although the values are
-# the dataclass's: prism-build-interactions (below the trainer) composes this file without the trainer's
-# schema, and every key it may override (data.num_samples=20000) must be here for it.
-data:
+data:                     # prism_rl.data.InteractionDataConfig + build_if_missing / overwrite (schema/interaction_data)
   path: outputs/datasets/${regime_tag:interactions,${data.env.regime}}   # interactions_<regime> outside the default regime
-  build_if_missing: false # build the dataset when data.path has none (single runs; build once before a multirun)
-  overwrite: false        # rebuild even if it exists
-  num_samples: 100000     # targets (one human with its context), paper: 1e5 interaction frames
-  seed: 0
-  num_envs: 32
-  setting: train
-  env: {}                 # extra CrowdNavEnv / SimConfig overrides
-  history: 30             # T frames (3 s at 10 Hz)
-  stride: 10              # env steps between recorded windows of one env
-  interaction_radius: 2.5 # another agent within this distance at the last frame (StyleEncoder gate)
-  split: [0.8, 0.1, 0.1]  # train / val / test, by episode
-  max_env_steps: 200000
-  valid_key: [agents, valid]   # the PRISM transforms' validity key: [agents, valid] | [agents, observed]
   progress: ${progress}
-  behaviour:
-    cruise_speed: 0.9
-    heading_gain: 2.0
-    avoid_range: 1.0
-    avoid_gain: 1.5
-    slide_gain: 1.0
-    stop_range: 0.35
-    heading_noise_std: 0.5
-    heading_noise_corr: 0.97
-    epsilon: 0.1
 
 # prism_rl.models.PrismEncoderConfig fields (T is data.history); the sizes every published encoder has
 encoder:

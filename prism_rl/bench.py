@@ -21,14 +21,17 @@ BENCHMARKS = {
 
 
 def main(argv: list[str] | None = None) -> None:
+    from prism_rl.invocation import invoked_as
+
     argv = list(sys.argv[1:] if argv is None else argv)
+    prog = invoked_as("bench", "prism-rl bench")
     names = ", ".join(sorted(BENCHMARKS))
     if argv[:1] in (["-h"], ["--help"]):
-        print(f"usage: prism-rl bench NAME [args] (NAME --help: its options); NAME one of: {names}")
+        print(f"usage: {prog} NAME [args] (NAME --help: its options); NAME one of: {names}")
         return
     if not argv or argv[0] not in BENCHMARKS:
         given = f"unknown benchmark {argv[0]!r}; " if argv else ""
-        print(f"prism-rl bench: error: {given}usage: prism-rl bench NAME [args]; NAME one of: {names}", file=sys.stderr)
+        print(f"{prog}: error: {given}usage: {prog} NAME [args]; NAME one of: {names}", file=sys.stderr)
         raise SystemExit(2)
     module, func = BENCHMARKS[argv[0]].split(":")
     getattr(importlib.import_module(module), func)(argv[1:])

@@ -23,7 +23,9 @@ import sys
 from collections.abc import Sequence
 from typing import NamedTuple
 
-__all__ = ["COMMANDS", "ALIASES", "EXTRAS", "Command", "main", "run", "setup_logging"]
+from prism_rl.invocation import invoked_as, invoked_under
+
+__all__ = ["COMMANDS", "ALIASES", "EXTRAS", "Command", "invoked_as", "main", "run", "setup_logging"]
 
 
 class Command(NamedTuple):
@@ -140,12 +142,18 @@ def main(argv: Sequence[str] | None = None) -> None:
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         print(f"prism-rl: error: unknown verb {verb!r}{hint}; allowed: {', '.join(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)
-    run(f"prism-rl {verb}", COMMANDS[verb].target, rest)
+    _run_verb(verb, f"prism-rl {verb}", rest)
+
+
+def _run_verb(verb: str, name: str, argv: Sequence[str] | None = None) -> None:
+    """:func:`run` ``verb``'s command under ``name`` (:func:`~prism_rl.invocation.invoked_as` gives it
+    while the command runs)."""
+    with invoked_under(verb, name):
+        run(name, COMMANDS[verb].target, argv)
 
 
 def _alias(name: str) -> None:
-    verb = ALIASES[name]
-    run(name, COMMANDS[verb].target)
+    _run_verb(ALIASES[name], name)
 
 
 # ------------------------------------------------------------------ console scripts ([project.scripts])

@@ -110,3 +110,25 @@ def test_an_unknown_benchmark_is_refused(capsys):
         main(["bench", "nothing"])
     assert exit_.value.code == 2
     assert "prism-rl bench: error: unknown benchmark 'nothing'" in capsys.readouterr().err
+
+
+def test_errors_name_the_command_as_it_was_typed(capsys, monkeypatch):
+    """A refusal names the verb under the front door, the alias under the alias, and the alias's name
+    again when the command's function is called directly (nothing is left behind between calls)."""
+    from prism_rl import commands
+    from prism_rl.train.ppo import main as train_main
+
+    for argv, prefix in ((["train", "seed=-1"], "prism-rl train: error: seed=-1"),
+                         (["bench", "robustness", "--configs", "nope"], "prism-rl bench robustness: error: --configs")):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        err = capsys.readouterr().err + str(exit_.value.code)
+        assert prefix in err, err
+    monkeypatch.setattr(sys, "argv", ["prism-train", "seed=-1"])
+    with pytest.raises(SystemExit):
+        commands.prism_train()
+    assert "prism-train: error: seed=-1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main(["seed=-1"])
+    assert "prism-train: error: seed=-1" in capsys.readouterr().err
+    assert commands.invoked_as("train", "default") == "default"

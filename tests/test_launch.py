@@ -183,7 +183,7 @@ def test_a_bad_value_is_refused_before_submission(tmp_path):
     out = _run_without_cuda(tmp_path, ["train", "-m", "seed=0,-1", "device=cuda", LAUNCHER,
                                        f"hydra.sweep.dir={tmp_path / 'sweep'}"])
     assert out.returncode == 2
-    assert "prism-train: error: seed=-1 must be an integer >= 0 (job seed=-1 device=cuda" in out.stderr
+    assert "prism-rl train: error: seed=-1 must be an integer >= 0 (job seed=-1 device=cuda" in out.stderr
     assert not (tmp_path / "submitted.jsonl").exists() and not (tmp_path / "sweep").exists()
     assert _files(tmp_path / "work") == []
 
@@ -202,7 +202,7 @@ def test_a_file_missing_here_is_left_to_a_launcher_that_runs_elsewhere(tmp_path)
     (tmp_path / "submitted.jsonl").unlink()
     local = _run_without_cuda(tmp_path, argv)
     assert local.returncode == 2
-    assert "prism-train: error: resume=true but there is no checkpoint to continue" in local.stderr
+    assert "prism-rl train: error: resume=true but there is no checkpoint to continue" in local.stderr
     assert not (tmp_path / "submitted.jsonl").exists()
     assert "(nothing was written)" in local.stderr
 
@@ -234,7 +234,7 @@ def test_a_sweeper_that_picks_its_jobs_while_it_runs_is_checked_value_by_value(t
     argv = ["eval", "-m", SWEEPER, LAUNCHER, "variant=goal", "seed=0,1", f"outputs={tmp_path / 'out'}"]
     out = _run_without_cuda(tmp_path, [*argv, "episodes=2,-1"])
     assert out.returncode == 2
-    assert "prism-eval: error: episodes=-1 must be an integer >= 1" in out.stderr
+    assert "prism-rl eval: error: episodes=-1 must be an integer >= 1" in out.stderr
     assert _files(tmp_path / "work") == [] and not (tmp_path / "out").exists()
     out = _run_without_cuda(tmp_path, [*argv, "episodes=2,3"])
     assert out.returncode == 0, out.stderr

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: module prefix -> layer (the longest matching prefix wins); a module may import its own layer and below
 LAYERS = {
     "prism_rl": 0, "prism_rl.keys": 0, "prism_rl.io": 0, "prism_rl.hparams": 0, "prism_rl.validation": 0,
-    "prism_rl.launch": 0,
+    "prism_rl.launch": 0, "prism_rl.invocation": 0,
     "prism_rl.sim": 1,
     "prism_rl.envs": 2, "prism_rl.gym_env": 2,
     "prism_rl.transforms": 3, "prism_rl.models": 3, "prism_rl.objectives": 3, "prism_rl.metrics": 3,

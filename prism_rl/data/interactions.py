@@ -56,6 +56,8 @@ from prism_rl.validation import Checker, ConfigError, UnknownFieldError, unknown
 
 __all__ = [
     "FORMAT_VERSION",
+    "DATA_SECTION_OPTIONS",
+    "data_schema",
     "DatasetError",
     "check_dataset",
     "verify_dataset",
@@ -710,7 +712,7 @@ def _build_config(values: Mapping[str, Any]) -> tuple[InteractionDataConfig, boo
     """``prism-build-interactions``: the ``data`` section of a resolved ``conf/train_encoder.yaml``
     -> ``(config, overwrite)``, validated; an existing dataset without ``data.overwrite=true`` is refused."""
     data = dict(values.get("data") or {})
-    overwrite = data.pop("overwrite", False)
+    overwrite = data.pop("overwrite", DATA_SECTION_OPTIONS["overwrite"])
     data.pop("build_if_missing", None)  # a trainer option
     if not isinstance(overwrite, bool):
         raise ConfigError(f"data.overwrite={overwrite!r} must be true or false")
@@ -724,6 +726,7 @@ def main(argv: list[str] | None = None) -> None:
     """``prism-build-interactions``: build the dataset from the ``data`` section of
     ``conf/train_encoder.yaml`` (Hydra overrides as ``data.num_samples=20000``); the config is checked
     before anything is written (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.invocation import invoked_as
     from prism_rl.launch import hydra_app
 
     argv = regime_argv(list(sys.argv[1:] if argv is None else argv))
@@ -737,5 +740,35 @@ def main(argv: list[str] | None = None) -> None:
             f"{k} {v['targets']} targets / {v['frames']} frames / {v['episodes']} episodes"
             for k, v in meta["splits"].items()))
 
-    hydra_app("prism-build-interactions", "train_encoder", lambda values, _dir: _build_config(values), _job, argv,
+    hydra_app(invoked_as("build-interactions", "prism-build-interactions"), "train_encoder",
+              lambda values, _dir: _build_config(values), _job, argv,
               job_name="interactions")
+
+
+#: the ``data:`` section's options beside :class:`InteractionDataConfig`'s fields (``conf/train_encoder.yaml``):
+#: ``build_if_missing`` builds the dataset when ``data.path`` holds none (``prism-rl train-encoder``, single
+#: runs), ``overwrite`` rebuilds an existing one (both commands)
+DATA_SECTION_OPTIONS: dict[str, bool] = {"build_if_missing": False, "overwrite": False}
+
+
+def data_schema():
+    """The schema of the ``data:`` section: :class:`InteractionDataConfig` plus :data:`DATA_SECTION_OPTIONS`."""
+    from prism_rl.validation import schema
+
+    return schema(InteractionDataConfig, name="InteractionDataSchema", extra=DATA_SECTION_OPTIONS)
+
+
+def register_schemas() -> None:
+    """Store ``schema/interaction_data`` (:func:`data_schema`) in Hydra's ``ConfigStore``: ``conf/train_encoder.yaml``
+    places it at ``data``, so ``prism-rl build-interactions``, which reads that section alone and does not
+    import the encoder trainer, composes the file with every data field typed and overridable. Done when
+    this module is imported (Hydra installed)."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="interaction_data", group="schema", node=data_schema(), provider="prism_rl")
+
+
+try:
+    register_schemas()
+except ImportError:  # no Hydra (the core install): nothing composes conf/ then
+    pass

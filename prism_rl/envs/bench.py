@@ -16,6 +16,8 @@ import time
 
 import torch
 
+from prism_rl.invocation import bench_prog
+
 
 def measure(num_envs: int, steps: int, setting: str = "train", seed: int = 0, warmup: int = 20,
             clock=time.perf_counter) -> float:
@@ -37,7 +39,7 @@ def measure(num_envs: int, steps: int, setting: str = "train", seed: int = 0, wa
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m prism_rl.bench env", description=__doc__)
+    parser = argparse.ArgumentParser(prog=bench_prog("env"), description=__doc__)
     parser.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--steps", type=int, default=300, help="batched steps per measurement")
     parser.add_argument("--setting", default="train")

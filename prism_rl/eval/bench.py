@@ -20,6 +20,7 @@ import time
 import torch
 
 from prism_rl.eval.episodes import make_eval_scenarios, run_episodes, summarize
+from prism_rl.invocation import bench_prog
 
 POLICIES = ("goal", "random", "untrained")
 
@@ -73,7 +74,7 @@ def measure(name: str, episodes: int, num_envs: int, setting: str, eval_seed: in
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m prism_rl.eval.bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog=bench_prog("eval"), description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", nargs="+", default=list(POLICIES), choices=POLICIES)
     parser.add_argument("--episodes", type=int, default=500)

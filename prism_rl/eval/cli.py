@@ -35,10 +35,12 @@ def eval_main(argv: list[str] | None = None) -> None:
     """``prism-eval``: one evaluation job per Hydra job (``-m`` for sweeps); every job's config is
     checked before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
     from prism_rl.eval.evaluate import evaluate
+    from prism_rl.invocation import invoked_as
     from prism_rl.launch import hydra_app
     from prism_rl.validation import check_device
 
-    hydra_app("prism-eval", "evaluate", _validate_eval, lambda cfg, job_dir: evaluate(cfg, job_dir, progress=True),
+    hydra_app(invoked_as("eval", "prism-eval"), "evaluate", _validate_eval,
+              lambda cfg, job_dir: evaluate(cfg, job_dir, progress=True),
               argv, job_name="cli", check_machine=lambda cfg: check_device(cfg.device))
 
 

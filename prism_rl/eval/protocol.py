@@ -327,7 +327,10 @@ def collect(protocol: ProtocolConfig, runs_dir: Path, configs, arms, seeds) -> d
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """``python -m prism_rl.bench robustness [--configs ...] [--arms ...] [--seeds ...] [--report-only]``."""
-    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench robustness", description=__doc__.split("\n\n")[0],
+    from prism_rl.invocation import bench_prog
+
+    prog = bench_prog("robustness")
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--protocol", default=None, help="protocol YAML (default: conf/bench/robustness.yaml)")
     ap.add_argument("--configs", nargs="+", default=None, help="configs of the protocol to run (default: all)")
@@ -348,7 +351,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 for arm in arms:
                     compose_config(run_overrides(protocol, config, arm, seeds[0], args.set))
     except (ValueError, FileNotFoundError) as err:
-        raise SystemExit(f"python -m prism_rl.bench robustness: error: {err}") from None
+        raise SystemExit(f"{prog}: error: {err}") from None
     runs_dir, out_dir = Path(args.runs), Path(args.out)
     if not args.report_only:
         for seed in seeds:

@@ -88,7 +88,9 @@ def publish(sweep_dir: str | Path, out_dir: str | Path, runs: Sequence[str | Pat
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m prism_rl.eval.publish", description=__doc__,
+    from prism_rl.invocation import invoked_as
+
+    parser = argparse.ArgumentParser(prog=invoked_as("publish", "python -m prism_rl.eval.publish"), description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("sweep_dir", help="prism-eval sweep directory (job dirs with records.csv)")
     parser.add_argument("--out", required=True, help="folder to publish to, e.g. docs/results")

@@ -562,8 +562,11 @@ def write_report(sweep_dir: str | Path, out_dir: str | Path | None = None, *, co
 # ================================================================================= prism-report
 def main(argv: list[str] | None = None) -> None:
     """``prism-report <sweep dir>``: Table 2 (Markdown, CSV, LaTeX) and learning curves (PNG)."""
+    from prism_rl.invocation import invoked_as
+
     defaults, ci = ReportConfig(), CIConfig()
-    parser = argparse.ArgumentParser(prog="prism-report", description=main.__doc__)
+    prog = invoked_as("report", "prism-report")
+    parser = argparse.ArgumentParser(prog=prog, description=main.__doc__)
     parser.add_argument("sweep_dir", help="directory holding prism-eval job directories (records.csv files)")
     parser.add_argument("--out", default=None, help="output directory (default: <sweep_dir>/report)")
     parser.add_argument("--runs", nargs="*", default=[],
@@ -589,7 +592,7 @@ def main(argv: list[str] | None = None) -> None:
         out = write_report(args.sweep_dir, args.out, config=config, run_dirs=args.runs, curves=not args.no_curves,
                            regime=args.regime)
     except (ValueError, FileNotFoundError, FileExistsError) as err:  # bad option, malformed records: nothing written
-        parser.exit(2, f"prism-report: error: {err}\n")
+        parser.exit(2, f"{prog}: error: {err}\n")
     for name, path in out.items():  # the command's output: what it wrote (stdout)
         print(f"{name}: {path}")
 

@@ -306,7 +306,9 @@ def main(argv: list[str] | None = None) -> None:
     """``prism-encoder-report RUNS... [--out docs/table1]``: Table 1 and the t-SNE figure."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="prism-encoder-report", description=main.__doc__)
+    from prism_rl.invocation import invoked_as
+
+    parser = argparse.ArgumentParser(prog=invoked_as("encoder-report", "prism-encoder-report"), description=main.__doc__)
     parser.add_argument("runs", nargs="+", help="run or sweep directories holding metrics.json files")
     parser.add_argument("--out", default="docs/table1", help="output directory (default: docs/table1)")
     parser.add_argument("--tsne-seed", type=int, default=0, help="seed whose runs the figure shows, and t-SNE's seed")

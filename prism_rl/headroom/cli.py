@@ -32,9 +32,10 @@ def headroom_main(argv: list[str] | None = None) -> None:
     """One headroom cell per Hydra job (``-m`` for sweeps); every job's config is checked before Hydra
     writes anything (:func:`prism_rl.launch.hydra_app`); a finished cell is kept on a re-run."""
     from prism_rl.headroom.probe import run_cell
+    from prism_rl.invocation import invoked_as
     from prism_rl.launch import hydra_app
 
-    hydra_app("prism-rl headroom", "headroom", _validate,
+    hydra_app(invoked_as("headroom", "prism-rl headroom"), "headroom", _validate,
               lambda cfg, job_dir: run_cell(cfg, job_dir, progress=True), argv)
 
 

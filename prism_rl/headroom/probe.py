@@ -251,3 +251,19 @@ def run_cell(cfg: HeadroomConfig | Mapping[str, Any], out_dir: str | Path | None
                  f"{m['collision_human']:.3f} obstacle {m['collision_obstacle']:.3f}, timeout {m['timeout']:.3f} "
                  f"({len(records)} episodes, {seconds:.0f} s)")
     return summary
+
+
+def register_schemas() -> None:
+    """Store ``schema/headroom`` in Hydra's ``ConfigStore``: :class:`HeadroomConfig` (``planner`` is
+    :class:`~prism_rl.headroom.planner.PlannerConfig`) plus the two naming keys of ``conf/headroom.yaml``
+    (``sweep_name``, ``cell``), whose values that file gives. The first entry of its defaults list; done
+    when this module is imported (Hydra installed)."""
+    from prism_rl.validation import register_schema
+
+    register_schema("headroom", HeadroomConfig, group="schema", extra={"sweep_name": "???", "cell": "???"})
+
+
+try:
+    register_schemas()
+except ImportError:  # no Hydra (the core install): nothing composes conf/ then
+    pass

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from prism_rl.invocation import bench_prog
 from prism_rl.io import read_jsonl
 from prism_rl.models.height import VARIANTS as VARIANTS_ALL
 from prism_rl.train.config import COLLECTORS, compose_config
@@ -40,7 +41,7 @@ def bench_throughput(argv: list[str] | None = None) -> dict[str, Any]:
     import argparse
     import tempfile
 
-    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench train", description=bench_throughput.__doc__)
+    ap = argparse.ArgumentParser(prog=bench_prog("train"), description=bench_throughput.__doc__)
     ap.add_argument("--variants", nargs="+", default=["height", "prism"], choices=list(VARIANTS_ALL))
     ap.add_argument("--collectors", nargs="+", default=["sync", "async"], choices=list(COLLECTORS))
     ap.add_argument("--workers", nargs="+", type=int, default=[1],
@@ -104,7 +105,7 @@ def bench_learning(argv: list[str] | None = None) -> dict[str, Any]:
     """
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m prism_rl.bench learning", description=bench_learning.__doc__)
+    ap = argparse.ArgumentParser(prog=bench_prog("learning"), description=bench_learning.__doc__)
     ap.add_argument("--variants", nargs="+", default=["height", "prism"], choices=list(VARIANTS_ALL))
     ap.add_argument("--frames", type=float, default=5e6)
     ap.add_argument("--seed", type=int, default=0)

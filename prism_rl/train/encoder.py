@@ -328,12 +328,13 @@ def _job(cfg: EncoderTrainConfig, _run_dir: Path) -> float:
 def main(argv: list[str] | None = None) -> None:
     """``prism-train-encoder``: Hydra entry point (``conf/train_encoder.yaml``); every job's config and
     dataset are checked before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.invocation import invoked_as
     from prism_rl.launch import hydra_app
     from prism_rl.validation import check_device
 
     argv = regime_argv(list(sys.argv[1:] if argv is None else argv))
-    hydra_app("prism-train-encoder", "train_encoder", _validate, _job, argv, job_name="encoder",
-              check_machine=lambda cfg: check_device(cfg.device))
+    hydra_app(invoked_as("train-encoder", "prism-train-encoder"), "train_encoder", _validate, _job, argv,
+              job_name="encoder", check_machine=lambda cfg: check_device(cfg.device))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from prism_rl.data.interactions import InteractionDataConfig
+from prism_rl.data.interactions import DATA_SECTION_OPTIONS, InteractionDataConfig, data_schema
 from prism_rl.data.interactions import config_from_dict as data_config_from_dict
 from prism_rl.metrics import DEFAULT_PROBE_RIDGE
 from prism_rl.models.t4p import T4PConfig
@@ -191,8 +191,8 @@ class EncoderTrainConfig:
     out_dir: str = "outputs/encoder/run"
     retest_checkpoint: str | None = None
     data: InteractionDataConfig = field(default_factory=InteractionDataConfig)
-    build_if_missing: bool = False
-    overwrite_data: bool = False
+    build_if_missing: bool = DATA_SECTION_OPTIONS["build_if_missing"]
+    overwrite_data: bool = DATA_SECTION_OPTIONS["overwrite"]
     encoder: dict[str, Any] = field(default_factory=dict)
     standardize_inputs: bool = True
     recon_units: str = "raw"
@@ -268,8 +268,8 @@ def config_from_dict(values: dict[str, Any]) -> EncoderTrainConfig:
     keys raise :class:`~prism_rl.validation.UnknownFieldError` (a ``TypeError``) naming the valid ones."""
     values = {k: v for k, v in dict(values).items() if k != "hydra"}
     data = dict(values.pop("data", None) or {})
-    build_if_missing = data.pop("build_if_missing", False)
-    overwrite = data.pop("overwrite", False)
+    build_if_missing = data.pop("build_if_missing", DATA_SECTION_OPTIONS["build_if_missing"])
+    overwrite = data.pop("overwrite", DATA_SECTION_OPTIONS["overwrite"])
     sub = {"objective": ObjectiveConfig, "optim": OptimConfig, "schedule": ScheduleConfig, "eval": EncoderEvalConfig,
            "log": LogConfig}
     built = {name: _build(cls, values.pop(name, None), name) for name, cls in sub.items()}
@@ -289,13 +289,10 @@ def register_schemas() -> None:
     ``build_if_missing`` and ``overwrite``, the trainer's ``build_if_missing`` / ``overwrite_data``).
     Done when this module is imported (Hydra installed); the YAML names it ``optional``, so
     ``prism-build-interactions`` (which reads the ``data:`` section only) composes the file without it."""
-    from prism_rl.validation import register_schema, schema
+    from prism_rl.validation import register_schema
 
-    top = EncoderTrainConfig()
-    data = schema(InteractionDataConfig, name="InteractionDataSchema",
-                  extra={"build_if_missing": top.build_if_missing, "overwrite": top.overwrite_data})
     register_schema("train_encoder", EncoderTrainConfig, group="schema", skip=("build_if_missing", "overwrite_data"),
-                    nested={"data": data})
+                    nested={"data": data_schema()})
 
 
 try:

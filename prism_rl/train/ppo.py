@@ -632,9 +632,11 @@ def _job(cfg: TrainConfig, run_dir: Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     """``prism-train`` console script (Hydra): every job's config and run directory are checked
     before Hydra writes anything (:func:`prism_rl.launch.hydra_app`)."""
+    from prism_rl.invocation import invoked_as
     from prism_rl.launch import hydra_app
 
-    hydra_app("prism-train", "train", _validate, _job, argv, job_name="policy", check_machine=_check_machine)
+    hydra_app(invoked_as("train", "prism-train"), "train", _validate, _job, argv, job_name="policy",
+              check_machine=_check_machine)
 
 
 if __name__ == "__main__":

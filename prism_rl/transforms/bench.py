@@ -28,6 +28,7 @@ import time
 import torch
 from torch import nn
 
+from prism_rl.invocation import bench_prog
 from prism_rl.transforms._common import BACKENDS
 
 __all__ = ["main"]
@@ -82,7 +83,7 @@ class _TimedEncoder(nn.Module):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m prism_rl.bench transforms", description=__doc__,
+    p = argparse.ArgumentParser(prog=bench_prog("transforms"), description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--setting", default="train")

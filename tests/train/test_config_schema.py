@@ -249,3 +249,56 @@ def test_prism_build_interactions_composes_the_file_without_the_trainers_schema(
 
     with_schema = _build_config(_composed_encoder(["data.path=/nonexistent/ds"]))[0].generation_dict()
     assert json.loads(out.stdout.strip().splitlines()[-1]) == json.loads(json.dumps(with_schema, default=str))
+
+
+def test_build_interactions_types_every_data_field_without_the_trainers_schema():
+    """Without the trainer's schema the data: section is still schema/interaction_data: every field of
+    InteractionDataConfig (nested behaviour included) overrides without `+`, and an unknown one is refused."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom hydra import compose, initialize_config_dir\nfrom omegaconf import OmegaConf\n"
+            "from prism_rl import CONF_DIR\nimport prism_rl.data.interactions\n"
+            "with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):\n"
+            "    v = compose('train_encoder', overrides=['data.behaviour.epsilon=0.25', 'data.max_env_steps=7'])\n"
+            "    print(v.data.behaviour.epsilon, v.data.max_env_steps, v.data.overwrite)\n"
+            "    try:\n"
+            "        compose('train_encoder', overrides=['data.bogus=1'])\n"
+            "    except Exception as err:\n"
+            "        print('refused', 'bogus' in str(err))\n"
+            "assert 'prism_rl.train.encoder_config' not in sys.modules\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-5:] == ["0.25", "7", "False", "refused", "True"]
+
+
+# ================================================================== prism-rl headroom
+def _composed_headroom(overrides=()) -> dict:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    import prism_rl.headroom.probe  # noqa: F401  (registers schema/headroom)
+    from prism_rl import CONF_DIR, register_resolvers
+
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        return OmegaConf.to_container(compose(config_name="headroom", overrides=list(overrides)), resolve=True)
+
+
+def test_headroom_yaml_composes_to_the_dataclass_defaults_plus_the_env_group():
+    from prism_rl.headroom.planner import PlannerConfig
+    from prism_rl.headroom.probe import HeadroomConfig
+
+    composed = _composed_headroom()
+    assert (composed["sweep_name"], composed["cell"]) == ("default", "true_train")
+    cfg = HeadroomConfig.from_dict({k: v for k, v in composed.items() if k not in ("sweep_name", "cell")})
+    default = HeadroomConfig()
+    assert cfg == dataclasses.replace(default, env={**composed["env"], "setting": "train", "regime": "default"})
+    assert cfg.planner == PlannerConfig()
+    overridden = _composed_headroom(["planner.visibility=unknown", "planner.horizon=10", "episodes=5"])
+    assert (overridden["planner"]["visibility"], overridden["planner"]["horizon"], overridden["episodes"]) == (
+        "unknown", 10, 5)
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match="bogus"):
+        _composed_headroom(["planner.bogus=1"])
