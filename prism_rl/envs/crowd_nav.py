@@ -6,6 +6,7 @@ public contract in :mod:`prism_rl.keys`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -159,6 +160,25 @@ class CrowdNavEnv(EnvBase):
         )
 
     # ------------------------------------------------------------------- seed
+    #: SimConfig fields read only when an episode's scenario is drawn (:meth:`set_scenario_fields`)
+    SCENARIO_FIELDS = ("goal_distance", "robot_visible_fraction")
+
+    def set_scenario_fields(self, **values) -> None:
+        """Change :data:`SCENARIO_FIELDS` of ``self.config`` (a training curriculum): each env's next
+        drawn episode uses them, the episodes in progress keep theirs. The new config is validated
+        as a whole first (a bad value raises :class:`~prism_rl.validation.ConfigError`, nothing
+        changed); an env replaying a fixed ``scenarios`` list is refused (its episodes are not drawn)."""
+        unknown = sorted(set(values) - set(self.SCENARIO_FIELDS))
+        if unknown:
+            raise ConfigError(f"{', '.join(unknown)}: not a field a running env can change; allowed: "
+                              f"{', '.join(self.SCENARIO_FIELDS)}")
+        if self.scenarios is not None:
+            raise ValueError("this env replays a fixed scenarios list: its episodes are not drawn from the config")
+        if "goal_distance" in values:
+            values["goal_distance"] = tuple(float(v) for v in values["goal_distance"])
+        self.config = dataclasses.replace(self.config, **values)  # SimConfig.__post_init__ validates
+        self.world.cfg = self.config  # the world reads neither field; one config for both
+
     def _set_seed(self, seed: int | None) -> None:
         """Give env ``i`` its own scenario generator, spawned from ``seed``; restart the replay
         cursor and the episode count agent ids derive from (a re-seeded env replays its ids too)."""

@@ -17,6 +17,7 @@ config) is :func:`resolve`'s :class:`ResolvedTrainConfig`, which the trainer rea
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import re
 from collections.abc import Mapping
@@ -31,7 +32,7 @@ from prism_rl.loggers import LOGGERS
 from prism_rl.models.height import HeightConfig, min_lidar_rays
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping, normalize, register_schema
 
-__all__ = ["PPOConfig", "PeriodicEvalConfig", "EvalConfig", "EncoderRef", "TrainConfig", "ResolvedTrainConfig",
+__all__ = ["PPOConfig", "PeriodicEvalConfig", "EvalConfig", "EncoderRef", "CurriculumConfig", "TrainConfig", "ResolvedTrainConfig",
            "resolve", "compose_config", "register_schemas", "LR_SCHEDULES",
            "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "TIME_LIMITS", "COLLECTORS", "RESUME_MODES"]
 
@@ -165,6 +166,60 @@ class PeriodicEvalConfig:
         c.done()
 
 
+@dataclass
+class CurriculumConfig:
+    """``curriculum``: an easier task at the start of training that becomes the env's own.
+
+    The robot's goal distance range and the share of humans that react to it start at the values
+    given here and move linearly to the env's (``env.*``, e.g. the ``paper`` regime's 7-9 m and 0.2)
+    over the first ``frames`` training frames; from then on the training env is the env asked for.
+    Each env's next drawn episode reads the current values
+    (:meth:`prism_rl.envs.CrowdNavEnv.set_scenario_fields`); the held-out evaluations always play
+    the env asked for. Needs ``collector=sync`` (the training envs in the trainer's process).
+
+    Attributes:
+        frames: training frames over which the values reach the env's (0: no curriculum).
+        goal_distance: ``[lo, hi]`` metres at frame 0 (null: the env's from the start).
+        robot_visible_fraction: the share of humans that react to the robot at frame 0 (null: the env's).
+    """
+
+    frames: int = 0
+    goal_distance: tuple[float, float] | None = None
+    robot_visible_fraction: float | None = None
+
+    def __post_init__(self) -> None:
+        normalize(self, "curriculum.")
+        self.validate()
+
+    def validate(self, prefix: str = "curriculum.") -> None:
+        c = Checker(self, prefix).types(write=False)
+        c.nonnegative("frames")
+        if self.goal_distance is not None:
+            c.ordered("goal_distance", lo=0.0, lo_open=True)
+        if self.robot_visible_fraction is not None:
+            c.in_range("robot_visible_fraction", 0.0, 1.0)
+        c.done()
+
+    @property
+    def enabled(self) -> bool:
+        return self.frames > 0 and (self.goal_distance is not None or self.robot_visible_fraction is not None)
+
+    def values(self, frames: int, sim) -> dict[str, Any]:
+        """The scenario fields after ``frames`` training frames, for the env config ``sim``
+        (:class:`~prism_rl.sim.SimConfig`): each given start value moved linearly toward ``sim``'s
+        (``{}`` without a curriculum)."""
+        if not self.enabled:
+            return {}
+        t = min(1.0, max(0.0, frames / self.frames))
+        out: dict[str, Any] = {}
+        if self.goal_distance is not None:
+            out["goal_distance"] = tuple(a + t * (b - a) for a, b in zip(self.goal_distance, sim.goal_distance))
+        if self.robot_visible_fraction is not None:
+            a, b = self.robot_visible_fraction, sim.robot_visible_fraction
+            out["robot_visible_fraction"] = a + t * (b - a)
+        return out
+
+
 #: the name this class had (``TrainConfig.eval``); phase 1's is :class:`prism_rl.train.encoder_config.EncoderEvalConfig`
 EvalConfig = PeriodicEvalConfig
 
@@ -286,6 +341,7 @@ class TrainConfig:
         prism: keyword arguments of :func:`prism_rl.transforms.prism_transforms`. The training and
             evaluation envs default to ``history_output="when_encoding"`` (the policy reads ``z`` and
             ``alpha`` only; they are the same either way).
+        curriculum: :class:`CurriculumConfig` (off by default).
     """
 
     seed: int = 0
@@ -312,13 +368,15 @@ class TrainConfig:
     eval: PeriodicEvalConfig = field(default_factory=PeriodicEvalConfig)
     encoder: EncoderRef = field(default_factory=EncoderRef)
     prism: dict = field(default_factory=dict)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> "TrainConfig":
         """Build and validate a (Hydra) mapping as a whole; every error names the field and the allowed
         values. The values are converted to their annotations here (``2e8`` frames become an int)."""
         values = {k: v for k, v in dict(values).items() if k != "hydra"}
-        nested = {"policy": HeightConfig, "ppo": PPOConfig, "eval": PeriodicEvalConfig, "encoder": EncoderRef}
+        nested = {"policy": HeightConfig, "ppo": PPOConfig, "eval": PeriodicEvalConfig, "encoder": EncoderRef,
+                  "curriculum": CurriculumConfig}
         problems = []
         for name, klass in nested.items():
             if name not in values:
@@ -349,8 +407,8 @@ class TrainConfig:
         """:meth:`validate`; returns the env's :class:`~prism_rl.sim.SimConfig`."""
         from prism_rl.sim import env_config
 
-        c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder"), write=False)
-        for name in ("policy", "ppo", "eval", "encoder"):
+        c = Checker(self).types(skip=("policy", "ppo", "eval", "encoder", "curriculum"), write=False)
+        for name in ("policy", "ppo", "eval", "encoder", "curriculum"):
             c.nested(name)
         c.nonnegative("seed", "torch_threads", "learner_threads")
         for name in ("total_frames", "checkpoint_every", "log_every", "episode_window"):
@@ -384,6 +442,14 @@ class TrainConfig:
         if self.collector in ("multi", "ray") and self.ppo.num_envs % self.collector_workers:
             c.fail("ppo.num_envs", f"must be divisible by collector_workers={self.collector_workers} "
                    f"(collector={self.collector} splits the envs over the workers)", self.ppo.num_envs)
+        if self.curriculum.enabled and self.collector != "sync":
+            c.fail("curriculum.frames", f"needs collector=sync (collector={self.collector} keeps the training envs in "
+                   "worker processes)", self.curriculum.frames)
+        if self.curriculum.enabled and sim is not None:
+            try:
+                dataclasses.replace(sim, **self.curriculum.values(0, sim))  # SimConfig validates itself
+            except ConfigError as err:  # the starting task must be a valid env too
+                c.add(ConfigError([f"curriculum.{p} (the curriculum's start)" for p in err.problems]))
         if self.eval.seed == self.seed:
             c.fail("eval.seed", f"must differ from seed={self.seed} (evaluation runs on held-out scenario seeds)",
                    self.eval.seed)

@@ -261,6 +261,14 @@ class PolicyTrainer:
         # async / multi / ray: the training envs live in the collector's workers
         self.env = None if cfg.collector != "sync" else build_env(
             cfg, ppo.num_envs, self.env_seed, self.net, self.encoder, self.env_factory)
+        self._curriculum_env = self._curriculum_target = None
+        if cfg.curriculum.enabled:
+            base = getattr(self.env, "base_env", self.env)
+            if not hasattr(base, "set_scenario_fields"):
+                raise ValueError(f"curriculum.frames={cfg.curriculum.frames} needs a training env with "
+                                 f"set_scenario_fields (CrowdNavEnv); the env factory built {type(base).__name__}")
+            self._curriculum_env, self._curriculum_target = base, base.config
+            self._apply_curriculum()
         self.eval_env = None
         if cfg.eval.every > 0:
             self.eval_env = build_env(cfg, cfg.eval.episodes, cfg.eval.seed, self.net, self.encoder,
@@ -281,6 +289,20 @@ class PolicyTrainer:
         self.rundir.clean(fresh=payload is None, resume=cfg.resume)
         self.rundir.write_config(self.resolved.to_dict())
         self._setup_logger()
+
+    def _apply_curriculum(self) -> dict[str, float]:
+        """Set the training envs' scenario fields for ``self.frames`` (:class:`CurriculumConfig`): the
+        episodes drawn from now on use them. Returns them as metrics (``{}`` without a curriculum)."""
+        if self._curriculum_env is None:
+            return {}
+        values = self.cfg.curriculum.values(self.frames, self._curriculum_target)
+        self._curriculum_env.set_scenario_fields(**values)
+        out = {}
+        if "goal_distance" in values:
+            out["curriculum/goal_distance_lo"], out["curriculum/goal_distance_hi"] = values["goal_distance"]
+        if "robot_visible_fraction" in values:
+            out["curriculum/robot_visible_fraction"] = values["robot_visible_fraction"]
+        return out
 
     def _restore(self, payload: Mapping[str, Any], path: Path) -> None:
         check_signature(payload["signature"], self.signature, path)
@@ -494,6 +516,7 @@ class PolicyTrainer:
                 frames = data.numel()
                 self.frames += frames
                 self.updates += 1
+                metrics.update(self._apply_curriculum())  # the scenario fields of the episodes drawn next
                 metrics.update({"lr": self._lr_used, "fps": frames / t_total, "fps_collect": frames / max(t_collect, 1e-9),
                                 "episodes": float(self.window.total)})
                 if "policy_version" in data.keys():
