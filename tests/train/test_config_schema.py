@@ -193,7 +193,8 @@ def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monk
 
 
 # ================================================================== prism-train-encoder
-def _composed_encoder(overrides=()) -> dict:
+def _composed_encoder(overrides=(), config_name="train_encoder") -> dict:
+    """``conf/<config_name>.yaml`` composed with ``overrides`` and resolved."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
@@ -201,7 +202,7 @@ def _composed_encoder(overrides=()) -> dict:
     from prism_rl import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_container(compose(config_name="train_encoder", overrides=list(overrides)), resolve=True)
+        return OmegaConf.to_container(compose(config_name=config_name, overrides=list(overrides)), resolve=True)
 
 
 def test_train_encoder_yaml_composes_to_the_dataclass_defaults_plus_its_documented_differences():
@@ -232,8 +233,10 @@ def test_train_encoder_yaml_composes_to_the_dataclass_defaults_plus_its_document
 
 
 def test_prism_build_interactions_composes_the_file_without_the_trainers_schema():
-    """The dataset builder (a lower layer than the trainer) reads the data: section; the schema is named
-    `optional`, so the file composes without it, to the same dataset config."""
+    """The dataset builder (a lower layer than the trainer) reads the data: section; the trainer's schema
+    is named `optional`, so the file composes without it, to the same dataset config, and the data:
+    section is still schema/interaction_data: every field (nested behaviour included) overrides without
+    `+`, and an unknown one is refused."""
     import subprocess
     import sys
 
@@ -241,48 +244,31 @@ def test_prism_build_interactions_composes_the_file_without_the_trainers_schema(
             "from prism_rl import CONF_DIR\nfrom prism_rl.data.interactions import _build_config\n"
             "with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):\n"
             "    v = OmegaConf.to_container(compose('train_encoder', overrides=['data.path=/nonexistent/ds']), resolve=True)\n"
+            "    t = compose('train_encoder', overrides=['data.behaviour.epsilon=0.25', 'data.max_env_steps=7'])\n"
+            "    print(t.data.behaviour.epsilon, t.data.max_env_steps, t.data.overwrite)\n"
+            "    try:\n"
+            "        compose('train_encoder', overrides=['data.bogus=1'])\n"
+            "    except Exception as err:\n"
+            "        print('refused', 'bogus' in str(err))\n"
             "assert 'prism_rl.train.encoder_config' not in sys.modules\n"
             "print(json.dumps(_build_config(v)[0].generation_dict(), default=str))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    assert lines[-3].split() == ["0.25", "7", "False"] and lines[-2].split() == ["refused", "True"]
     from prism_rl.data.interactions import _build_config
 
     with_schema = _build_config(_composed_encoder(["data.path=/nonexistent/ds"]))[0].generation_dict()
     assert json.loads(out.stdout.strip().splitlines()[-1]) == json.loads(json.dumps(with_schema, default=str))
 
 
-def test_build_interactions_types_every_data_field_without_the_trainers_schema():
-    """Without the trainer's schema the data: section is still schema/interaction_data: every field of
-    InteractionDataConfig (nested behaviour included) overrides without `+`, and an unknown one is refused."""
-    import subprocess
-    import sys
-
-    code = ("import sys\nfrom hydra import compose, initialize_config_dir\nfrom omegaconf import OmegaConf\n"
-            "from prism_rl import CONF_DIR\nimport prism_rl.data.interactions\n"
-            "with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):\n"
-            "    v = compose('train_encoder', overrides=['data.behaviour.epsilon=0.25', 'data.max_env_steps=7'])\n"
-            "    print(v.data.behaviour.epsilon, v.data.max_env_steps, v.data.overwrite)\n"
-            "    try:\n"
-            "        compose('train_encoder', overrides=['data.bogus=1'])\n"
-            "    except Exception as err:\n"
-            "        print('refused', 'bogus' in str(err))\n"
-            "assert 'prism_rl.train.encoder_config' not in sys.modules\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split()[-5:] == ["0.25", "7", "False", "refused", "True"]
-
-
 # ================================================================== prism-rl headroom
 def _composed_headroom(overrides=()) -> dict:
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
     import prism_rl.headroom.probe  # noqa: F401  (registers schema/headroom)
-    from prism_rl import CONF_DIR, register_resolvers
+    from prism_rl import register_resolvers
 
     register_resolvers()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        return OmegaConf.to_container(compose(config_name="headroom", overrides=list(overrides)), resolve=True)
+    return _composed_encoder(overrides, config_name="headroom")
 
 
 def test_headroom_yaml_composes_to_the_dataclass_defaults_plus_the_env_group():
