@@ -696,6 +696,19 @@ def load_dataset(
     return out
 
 
+#: the ``data:`` section's options beside :class:`InteractionDataConfig`'s fields (``conf/train_encoder.yaml``):
+#: ``build_if_missing`` builds the dataset when ``data.path`` holds none (``prism-rl train-encoder``, single
+#: runs), ``overwrite`` rebuilds an existing one (both commands)
+DATA_SECTION_OPTIONS: dict[str, bool] = {"build_if_missing": False, "overwrite": False}
+
+
+def data_schema():
+    """The schema of the ``data:`` section: :class:`InteractionDataConfig` plus :data:`DATA_SECTION_OPTIONS`."""
+    from prism_rl.validation import schema
+
+    return schema(InteractionDataConfig, name="InteractionDataSchema", extra=DATA_SECTION_OPTIONS)
+
+
 def regime_argv(argv: list[str]) -> list[str]:
     """``regime=<name>`` (any Hydra prefix) -> ``regime@data.env=<name>``: ``conf/train_encoder.yaml``
     places the regime under ``data.env``, and both of its commands accept the same one override as
@@ -743,19 +756,6 @@ def main(argv: list[str] | None = None) -> None:
     hydra_app(invoked_as("build-interactions", "prism-build-interactions"), "train_encoder",
               lambda values, _dir: _build_config(values), _job, argv,
               job_name="interactions")
-
-
-#: the ``data:`` section's options beside :class:`InteractionDataConfig`'s fields (``conf/train_encoder.yaml``):
-#: ``build_if_missing`` builds the dataset when ``data.path`` holds none (``prism-rl train-encoder``, single
-#: runs), ``overwrite`` rebuilds an existing one (both commands)
-DATA_SECTION_OPTIONS: dict[str, bool] = {"build_if_missing": False, "overwrite": False}
-
-
-def data_schema():
-    """The schema of the ``data:`` section: :class:`InteractionDataConfig` plus :data:`DATA_SECTION_OPTIONS`."""
-    from prism_rl.validation import schema
-
-    return schema(InteractionDataConfig, name="InteractionDataSchema", extra=DATA_SECTION_OPTIONS)
 
 
 def register_schemas() -> None:

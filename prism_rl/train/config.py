@@ -32,8 +32,8 @@ from prism_rl.loggers import LOGGERS
 from prism_rl.models.height import HeightConfig, min_lidar_rays
 from prism_rl.validation import Checker, ConfigError, UnknownFieldError, from_mapping, normalize, register_schema
 
-__all__ = ["PPOConfig", "PeriodicEvalConfig", "EvalConfig", "EncoderRef", "CurriculumConfig", "TrainConfig", "ResolvedTrainConfig",
-           "resolve", "compose_config", "register_schemas", "LR_SCHEDULES",
+__all__ = ["PPOConfig", "PeriodicEvalConfig", "EvalConfig", "EncoderRef", "CurriculumConfig", "TrainConfig",
+           "ResolvedTrainConfig", "resolve", "compose_config", "register_schemas", "LR_SCHEDULES",
            "LOSS_CRITIC_TYPES", "LOGGERS", "VALUE_ESTIMATES", "TIME_LIMITS", "COLLECTORS", "RESUME_MODES"]
 
 LR_SCHEDULES = ("linear", "constant")
