@@ -765,6 +765,7 @@ def register_schemas() -> None:
     this module is imported (Hydra installed)."""
     from hydra.core.config_store import ConfigStore
 
+    # not validation.register_schema: its `name` is the store entry's, and this schema's class has its own
     ConfigStore.instance().store(name="interaction_data", group="schema", node=data_schema(), provider="prism_rl")
 
 
