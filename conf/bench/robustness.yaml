@@ -20,6 +20,8 @@ configs:
   lr1e-4: [ppo.lr=1.0e-4, ppo.max_grad_norm=1.0]          # a smaller step, a looser gradient clip
   scaled: [policy.input_scaling=standard]                 # every input column on one scale
   lrconst: [ppo.lr_schedule=constant]                     # no decay: lr 3e-4 to the end of the short budget
+  # vnorm with a tenth of the entropy bonus: the policy may leave the near-uniform start sooner
+  vnorm_ent: [ppo.reward_scaling=true, ppo.clip_value=false, ppo.entropy_coeff=0.001]
   # the default regime's task (goals 5-6 m, every human reacts to the robot) moving to the paper regime's
   # over the first half of the budget; the training window (1.25-1.5e6) is at the paper regime's task
   curriculum: [curriculum.frames=750000, "curriculum.goal_distance=[5.0,6.0]", curriculum.robot_visible_fraction=1.0]
