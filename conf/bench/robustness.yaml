@@ -5,6 +5,7 @@
 frames: 1500000           # total_frames of every run (the linear LR schedule decays over this budget)
 window: [1250000, 1500000]  # frames over which the training-window rates of metrics.jsonl are averaged
 slow_threshold: 0.20      # a seed is slow when its training-window success is <= this
+takeoff_success: 0.10     # a run's take-off: the first frame at which its training success reaches this
 final_episodes: 200       # held-out episodes of the final evaluation (the fixed list: eval.seed + 1 + i)
 regime: paper             # conf/regime/*.yaml of every run
 seeds: [0, 1, 2, 3]

@@ -11,7 +11,10 @@ of that budget) and reads each run the same way:
 - **training-window success**: the mean over the updates whose frames lie in ``window`` of the
   success rate of the last ``episode_window`` training episodes (``metrics.jsonl``), with the
   window's timeout and human-collision rates;
-- **slow**: a seed whose training-window success is ``<= slow_threshold``.
+- **slow**: a seed whose training-window success is ``<= slow_threshold``;
+- **take-off**: the first frame at which that training success reaches ``takeoff_success`` (None: not
+  within the budget), which says when a run starts to reach goals, where "slow" says only whether it
+  had by the window.
 
 Per ``(config, arm)`` the report gives the number of seeds and of slow seeds, the mean held-out success
 with a Student-t interval across seeds, and each arm's difference from ``height`` (Welch's t interval
@@ -39,7 +42,7 @@ import numpy as np
 
 from prism_rl.io import atomic_write_text, read_jsonl
 
-__all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "summarise", "main"]
+__all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "takeoff_frame", "summarise", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +55,8 @@ WINDOW_RATES = ("success_rate", "timeout_rate", "collision_human_rate")
 class ProtocolConfig:
     """``conf/bench/robustness.yaml``, checked: every problem names the field and what is allowed."""
 
-    FIELDS = ("frames", "window", "slow_threshold", "final_episodes", "regime", "seeds", "arms", "common", "configs")
+    FIELDS = ("frames", "window", "slow_threshold", "takeoff_success", "final_episodes", "regime", "seeds", "arms",
+              "common", "configs")
 
     def __init__(self, values: Mapping[str, Any]):
         from prism_rl.models.height import VARIANTS
@@ -66,6 +70,7 @@ class ProtocolConfig:
         self.frames = values["frames"]
         self.window = list(values["window"])
         self.slow_threshold = values["slow_threshold"]
+        self.takeoff_success = values["takeoff_success"]
         self.final_episodes = values["final_episodes"]
         self.regime = values["regime"]
         self.seeds = list(values["seeds"])
@@ -83,6 +88,8 @@ class ProtocolConfig:
              and 0 <= self.window[0] <= self.window[1], "window", "must be [first frame, last frame], first <= last")
         need(isinstance(self.slow_threshold, (int, float)) and 0 <= self.slow_threshold <= 1, "slow_threshold",
              "must lie in [0, 1]")
+        need(isinstance(self.takeoff_success, (int, float)) and 0 < self.takeoff_success <= 1, "takeoff_success",
+             "must lie in (0, 1]")
         need(isinstance(self.final_episodes, integer) and self.final_episodes >= 1, "final_episodes",
              "must be an integer >= 1")
         need(all(isinstance(s, integer) and s >= 0 for s in self.seeds) and len(set(self.seeds)) == len(self.seeds),
@@ -140,6 +147,12 @@ def window_rates(rows: Sequence[Mapping[str, Any]], window: Sequence[float]) -> 
     return {name: float(np.mean([r[f"episode/{name}"] for r in inside])) for name in WINDOW_RATES}
 
 
+def takeoff_frame(rows: Sequence[Mapping[str, Any]], success: float) -> int | None:
+    """The first ``frames`` of the ``metrics.jsonl`` rows whose training success rate is ``>= success``
+    (None when no row reaches it)."""
+    return next((int(r["frames"]) for r in rows if r.get("episode/success_rate", -1.0) >= success), None)
+
+
 def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     """One run's protocol figures (None while it has not reached ``frames`` or has no final evaluation)."""
     metrics = run_dir / "metrics.jsonl"
@@ -155,6 +168,7 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
            **{f"final_{k}": ev[k] for k in FINAL_RATES},
            **{f"window_{k}": (window or {}).get(k, float("nan")) for k in WINDOW_RATES}}
     out["slow"] = bool(window is not None and window["success_rate"] <= protocol.slow_threshold)
+    out["takeoff_frames"] = takeoff_frame(rows, protocol.takeoff_success)
     out["curve"] = [[r["frames"], *(r[f"episode/{k}"] for k in WINDOW_RATES)] for r in rows
                     if all(f"episode/{k}" in r for k in WINDOW_RATES)]
     evals = run_dir / "eval.jsonl"
@@ -195,7 +209,8 @@ def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]])
         out[config] = {}
         for arm, seeds in arms.items():
             rows = [seeds[s] for s in sorted(seeds)]
-            entry = {"seeds": sorted(seeds), "slow_seeds": [s for s in sorted(seeds) if seeds[s]["slow"]]}
+            entry = {"seeds": sorted(seeds), "slow_seeds": [s for s in sorted(seeds) if seeds[s]["slow"]],
+                     "takeoff_frames": [seeds[s].get("takeoff_frames") for s in sorted(seeds)]}
             for name in [f"final_{k}" for k in FINAL_RATES] + [f"window_{k}" for k in WINDOW_RATES]:
                 n = {int(r["final_episodes"]) for r in rows if r.get("final_episodes")}
                 episodes = n.pop() if name.startswith("final_") and len(n) == 1 else None
@@ -218,13 +233,18 @@ def _fmt(ci: Mapping[str, Any]) -> str:
     return f"{ci['mean']:.3f} [{ci['low']:.3f}, {ci['high']:.3f}]"
 
 
+def _takeoffs(frames: Sequence[int | None]) -> str:
+    """Per-seed take-off frames in millions, ``never`` where a seed did not take off."""
+    return ", ".join("never" if f is None else f"{f / 1e6:.2f}" for f in frames)
+
+
 def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig, command: str) -> str:
     """The protocol table: one row per config and arm."""
     lo, hi = (f"{w / 1e6:g}e6" for w in protocol.window)
     lines = [
-        "| config | arm | seeds | slow seeds | held-out success | vs height | human coll. | timeouts | "
-        f"window success ({lo}-{hi}) | window timeouts | window human coll. |",
-        "|---|---|---|---|---|---|---|---|---|---|---|"]
+        "| config | arm | seeds | slow seeds | take-off (1e6 frames) | held-out success | vs height | human coll. | "
+        f"timeouts | window success ({lo}-{hi}) | window timeouts | window human coll. |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for config, arms in summary.items():
         for arm, e in arms.items():
             vs = e.get("vs_height")
@@ -233,13 +253,14 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
             lines.append(
                 f"| {config} | {arm} | {len(e['seeds'])} ({', '.join(map(str, e['seeds']))}) | "
                 f"{len(e['slow_seeds'])}{' (' + ', '.join(map(str, e['slow_seeds'])) + ')' if e['slow_seeds'] else ''} | "
-                f"{_fmt(e['final_success_rate'])} | {vs_txt} | {_fmt(e['final_collision_human_rate'])} | "
+                f"{_takeoffs(e.get('takeoff_frames', []))} | {_fmt(e['final_success_rate'])} | {vs_txt} | {_fmt(e['final_collision_human_rate'])} | "
                 f"{_fmt(e['final_timeout_rate'])} | {_fmt(e['window_success_rate'])} | "
                 f"{_fmt(e['window_timeout_rate'])} | {_fmt(e['window_collision_human_rate'])} |")
     lines += ["", f"{protocol.frames:,} frames per run (`{protocol.regime}` regime); held-out: "
               f"{protocol.final_episodes} episodes of the fixed evaluation list, deterministic actions; "
               f"window: mean over the updates between {lo} and {hi} frames of the success rate of the last "
-              f"training episodes; slow: window success <= {protocol.slow_threshold}. Intervals: Student-t "
+              f"training episodes; slow: window success <= {protocol.slow_threshold}; take-off: per seed, the first "
+              f"frame at which that success reaches {protocol.takeoff_success}. Intervals: Student-t "
               "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference across seeds.", "",
               "```", command, "```", ""]
     return "\n".join(lines)

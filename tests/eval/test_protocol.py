@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from scipy.stats import t as student_t
 
-from prism_rl.eval.protocol import ProtocolConfig, load_protocol, main, run_overrides, summarise, window_rates
+from prism_rl.eval.protocol import (ProtocolConfig, load_protocol, main, markdown, run_overrides, summarise,
+                                    takeoff_frame, window_rates)
 
 TINY = {
-    "frames": 128, "window": [64, 128], "slow_threshold": 0.2, "final_episodes": 3, "regime": "paper",
-    "seeds": [0, 1], "arms": ["height", "vis"],
+    "frames": 128, "window": [64, 128], "slow_threshold": 0.2, "takeoff_success": 0.1, "final_episodes": 3,
+    "regime": "paper", "seeds": [0, 1], "arms": ["height", "vis"],
     "common": ["ppo.num_envs=4", "ppo.rollout_steps=16", "ppo.epochs=1", "ppo.minibatches=2", "eval.every=0",
                "progress=false", "logger=none"],
     "configs": {"base": [], "vnorm": ["ppo.reward_scaling=true", "ppo.clip_value=false"]},
@@ -35,6 +36,7 @@ def test_the_shipped_protocol_loads_and_every_config_composes():
 @pytest.mark.parametrize("field, value, message", [
     ("window", [10, 5], "window=.*first <= last"),
     ("slow_threshold", 1.5, r"slow_threshold=1.5 must lie in \[0, 1\]"),
+    ("takeoff_success", 0.0, r"takeoff_success=0.0 must lie in \(0, 1\]"),
     ("arms", ["height", "hieght"], "arms=.*must be policy variants of height, prism, oracle"),
     ("seeds", [0, 0], "seeds=.*distinct"),
     ("frames", 0, "frames=0 must be an integer >= 1"),
@@ -64,16 +66,27 @@ def test_window_rates_average_the_rows_inside_the_window():
     assert window_rates(rows, [300, 400]) is None
 
 
+def test_takeoff_is_the_first_frame_whose_training_success_reaches_the_threshold():
+    rows = [{"frames": 10}] + [{"frames": f, "episode/success_rate": s}
+                               for f, s in [(50, 0.0), (100, 0.09), (150, 0.1), (200, 0.05), (250, 0.3)]]
+    assert takeoff_frame(rows, 0.1) == 150      # reached exactly; a later dip does not move it
+    assert takeoff_frame(rows, 0.2) == 250
+    assert takeoff_frame(rows, 0.5) is None     # never within the rows
+
+
 def test_summary_counts_slow_seeds_and_gives_logit_t_and_welch_intervals():
-    def run(final, window):
-        return {"final_success_rate": final, "final_collision_human_rate": 0.1, "final_collision_obstacle_rate": 0.0,
+    def run(final, window, takeoff=None):
+        return {"takeoff_frames": takeoff, "final_success_rate": final, "final_collision_human_rate": 0.1, "final_collision_obstacle_rate": 0.0,
                 "final_timeout_rate": 0.0, "window_success_rate": window, "window_timeout_rate": 0.0,
                 "window_collision_human_rate": 0.0, "slow": window <= 0.2}
 
-    runs = {"c": {"height": {0: run(0.8, 0.5), 1: run(0.6, 0.1), 2: run(0.7, 0.4)},
+    runs = {"c": {"height": {0: run(0.8, 0.5, 1_000_000), 1: run(0.6, 0.1), 2: run(0.7, 0.4, 1_250_000)},
                   "oracle": {0: run(0.9, 0.6), 1: run(0.85, 0.5)}}}
-    s = summarise(runs)["c"]
+    summary = summarise(runs)
+    s = summary["c"]
     assert s["height"]["slow_seeds"] == [1] and s["oracle"]["slow_seeds"] == []
+    assert s["height"]["takeoff_frames"] == [1_000_000, None, 1_250_000]
+    assert "| c | height | 3 (0, 1, 2) | 1 (1) | 1.00, never, 1.25 | 0.700 [" in markdown(summary, ProtocolConfig(TINY), "x")
     from prism_rl.eval.stats import rate_t_interval
 
     assert s["height"]["final_success_rate"]["mean"] == pytest.approx(0.7)
@@ -99,7 +112,7 @@ def test_tiny_protocol_trains_evaluates_and_reports(tmp_path):
             ev = json.loads((runs / "base" / f"{arm}_seed{seed}" / "final_eval.json").read_text())
             assert ev["frames"] == 128 and ev["episodes"] == 3
     entry = payload["summary"]["base"]["vis"]
-    assert entry["seeds"] == [0, 1] and "vs_height" in entry
+    assert entry["seeds"] == [0, 1] and "vs_height" in entry and len(entry["takeoff_frames"]) == 2
     table = (out / "results.md").read_text()
     assert "| base | height | 2 (0, 1) |" in table and "| base | vis | 2 (0, 1) |" in table
     assert (out / "curves.png").stat().st_size > 0
