@@ -23,13 +23,17 @@ across seeds; seeds of two arms are not paired). Run directories: ``<runs>/<conf
 ``results.json`` (every run and every aggregate), ``results.md`` (the table), ``curves.png`` and
 ``curves.csv`` (every run's training-window rates per update, and its held-out evaluations).
 
-Two processes may share the machine when their ``--seeds`` or ``--configs`` are disjoint (each run
-directory has one writer); ``--report-only`` then reads everything that exists.
+The report is cumulative: it holds the runs of the ``results.json`` and ``curves.csv`` already in
+``--out`` (:func:`read_report`: the published record of runs whose directories are gone) and every
+finished run directory (which replaces the record of the same run). Two processes may share the machine
+when their ``--seeds`` or ``--configs`` are disjoint (each run directory has one writer);
+``--report-only`` then reads everything that exists.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import logging
 import math
@@ -42,7 +46,8 @@ import numpy as np
 
 from prism_rl.io import atomic_write_text, read_jsonl
 
-__all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "takeoff_frame", "summarise", "main"]
+__all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "takeoff_frame", "run_figures", "read_run",
+           "read_report", "summarise", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -153,6 +158,21 @@ def takeoff_frame(rows: Sequence[Mapping[str, Any]], success: float) -> int | No
     return next((int(r["frames"]) for r in rows if r.get("episode/success_rate", -1.0) >= success), None)
 
 
+def run_figures(frames: int, rows: Sequence[Mapping[str, Any]], ev: Mapping[str, Any],
+                protocol: ProtocolConfig) -> dict[str, Any]:
+    """The protocol figures of a run trained for ``frames``, from its ``metrics.jsonl`` rows and its final
+    evaluation ``ev`` (``episodes`` and the :data:`FINAL_RATES`)."""
+    window = window_rates(rows, protocol.window)
+    out = {"frames": int(frames), "final_episodes": int(ev["episodes"]),
+           **{f"final_{k}": ev[k] for k in FINAL_RATES},
+           **{f"window_{k}": (window or {}).get(k, float("nan")) for k in WINDOW_RATES}}
+    out["slow"] = bool(window is not None and window["success_rate"] <= protocol.slow_threshold)
+    out["takeoff_frames"] = takeoff_frame(rows, protocol.takeoff_success)
+    out["curve"] = [[r["frames"], *(r[f"episode/{k}"] for k in WINDOW_RATES)] for r in rows
+                    if all(f"episode/{k}" in r for k in WINDOW_RATES)]
+    return out
+
+
 def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     """One run's protocol figures (None while it has not reached ``frames`` or has no final evaluation)."""
     metrics = run_dir / "metrics.jsonl"
@@ -163,18 +183,59 @@ def read_run(run_dir: Path, protocol: ProtocolConfig) -> dict[str, Any] | None:
     ev = json.loads(final.read_text())
     if not rows or rows[-1]["frames"] < protocol.frames or ev["frames"] != rows[-1]["frames"]:
         return None
-    window = window_rates(rows, protocol.window)
-    out = {"frames": rows[-1]["frames"], "final_episodes": ev["episodes"],
-           **{f"final_{k}": ev[k] for k in FINAL_RATES},
-           **{f"window_{k}": (window or {}).get(k, float("nan")) for k in WINDOW_RATES}}
-    out["slow"] = bool(window is not None and window["success_rate"] <= protocol.slow_threshold)
-    out["takeoff_frames"] = takeoff_frame(rows, protocol.takeoff_success)
-    out["curve"] = [[r["frames"], *(r[f"episode/{k}"] for k in WINDOW_RATES)] for r in rows
-                    if all(f"episode/{k}" in r for k in WINDOW_RATES)]
+    out = run_figures(rows[-1]["frames"], rows, ev, protocol)
     evals = run_dir / "eval.jsonl"
     if evals.is_file():
         out["eval_curve"] = [[e["frames"], e["success_rate"]] for e in read_jsonl(evals)]
     return out
+
+
+#: the protocol fields that decide what a run trains and how it is evaluated: an earlier report's run counts
+#: as this protocol's only when these agree (window, thresholds and take-off are recomputed from its curve)
+TRAINING_FIELDS = ("frames", "final_episodes", "regime", "common")
+
+
+def read_report(out_dir: Path, protocol: ProtocolConfig) -> dict[str, dict[str, dict[int, dict[str, Any]]]]:
+    """The runs of an earlier report in ``out_dir`` (its ``results.json`` and ``curves.csv``), as
+    :func:`read_run` gives them: the published record of runs whose directories are gone. A run is kept
+    when the earlier report trained it as ``protocol`` would (the :data:`TRAINING_FIELDS` and the config's
+    overrides agree; a run that does not is dropped with a warning naming the field); its window rates,
+    slow flag and take-off are recomputed from its curve with ``protocol``'s window and thresholds."""
+    results, curves = out_dir / "results.json", out_dir / "curves.csv"
+    if not results.is_file():
+        return {}
+    if not curves.is_file():
+        log.warning("[robustness] %s has no %s beside it: its runs are not read", results, curves.name)
+        return {}
+    payload = json.loads(results.read_text())
+    stored = payload.get("protocol", {})
+    differs = [f for f in TRAINING_FIELDS if stored.get(f) != getattr(protocol, f)]
+    if differs:
+        log.warning("[robustness] %s was made with another %s: its runs are not read", results, ", ".join(differs))
+        return {}
+    window: dict[tuple[str, str, int], list] = {}
+    evals: dict[tuple[str, str, int], list] = {}
+    with curves.open(newline="") as fh:
+        for row in csv.DictReader(fh):
+            key = (row["config"], row["arm"], int(row["seed"]))
+            if row["source"] == "eval":
+                evals.setdefault(key, []).append([int(row["frames"]), float(row["success_rate"])])
+            else:
+                window.setdefault(key, []).append(
+                    {"frames": int(row["frames"]), **{f"episode/{k}": float(row[k]) for k in WINDOW_RATES}})
+    runs: dict[str, dict[str, dict[int, dict[str, Any]]]] = {}
+    for config, arms in payload.get("runs", {}).items():
+        if stored.get("configs", {}).get(config) != protocol.configs.get(config):
+            log.warning("[robustness] %s: config %r has other overrides now: its runs are not read", results, config)
+            continue
+        for arm, seeds in arms.items():
+            for seed, r in seeds.items():
+                ev = {"episodes": r["final_episodes"], **{k: r[f"final_{k}"] for k in FINAL_RATES}}
+                out = run_figures(r["frames"], window.get((config, arm, int(seed)), []), ev, protocol)
+                if (config, arm, int(seed)) in evals:
+                    out["eval_curve"] = evals[(config, arm, int(seed))]
+                runs.setdefault(config, {}).setdefault(arm, {})[int(seed)] = out
+    return runs
 
 
 def _mean_ci(values: Sequence[float], episodes: int | None = None) -> dict[str, Any]:
@@ -385,7 +446,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     all_configs, all_arms = list(protocol.configs), list(VARIANTS)
     found_seeds = sorted({int(p.name.rsplit("_seed", 1)[1]) for p in runs_dir.glob("*/*_seed*")
                           if p.name.rsplit("_seed", 1)[1].isdigit()})
-    runs = collect(protocol, runs_dir, all_configs, all_arms, found_seeds)
+    fresh = collect(protocol, runs_dir, all_configs, all_arms, found_seeds)
+    merged = read_report(out_dir, protocol)  # runs of the earlier report, then the finished run directories
+    for config, arms_ in fresh.items():
+        for arm, seeds_ in arms_.items():
+            merged.setdefault(config, {}).setdefault(arm, {}).update(seeds_)
+    runs = {c: {a: dict(sorted(merged[c][a].items())) for a in all_arms if a in merged[c]}
+            for c in all_configs if c in merged}
     command = "python -m prism_rl.bench robustness " + " ".join(sys.argv[1:] if argv is None else argv)
     summary = summarise(runs)
     payload = {"command": command, "protocol": {f: getattr(protocol, f) for f in ProtocolConfig.FIELDS},

@@ -124,3 +124,37 @@ def test_tiny_protocol_trains_evaluates_and_reports(tmp_path):
     again = main(args + ["--configs", "base", "--report-only"])
     assert (runs / "base" / "height_seed0" / "final_eval.json").stat().st_mtime_ns == mtime
     assert json.dumps(again["summary"]) == json.dumps(payload["summary"])  # NaN-safe comparison
+    # the report is the record: with the run directories gone it is rebuilt from results.json and curves.csv
+    import shutil
+
+    shutil.rmtree(runs)
+    rebuilt = main(args + ["--configs", "base", "--report-only"])
+    assert json.dumps(rebuilt["summary"]) == json.dumps(payload["summary"])
+    assert (out / "curves.csv").read_text().splitlines()[1:] == rows
+    # a record counts only when it was trained as this protocol trains
+    from prism_rl.eval.protocol import read_report
+
+    assert read_report(out, ProtocolConfig({**TINY, "configs": {"base": ["ppo.lr=1e-4"]}})) == {}
+    assert read_report(out, ProtocolConfig({**TINY, "frames": 256})) == {}
+
+
+def test_a_report_is_reread_with_this_protocols_window_and_thresholds(tmp_path):
+    from prism_rl.eval.protocol import curves_csv, read_report
+
+    curve = [[32, 0.0, 0.5, 0.5], [64, 0.05, 0.5, 0.45], [96, 0.15, 0.4, 0.45], [128, 0.3, 0.3, 0.4]]
+    run = {"frames": 128, "final_episodes": 3, "final_success_rate": 1 / 3, "final_collision_human_rate": 1 / 3,
+           "final_collision_obstacle_rate": 0.0, "final_timeout_rate": 1 / 3, "curve": curve,
+           "eval_curve": [[64, 0.0], [128, 1 / 3]]}
+    (tmp_path / "results.json").write_text(json.dumps(
+        {"protocol": TINY, "runs": {"base": {"height": {"0": {k: v for k, v in run.items() if "curve" not in k}}}}}))
+    (tmp_path / "curves.csv").write_text(curves_csv({"base": {"height": {0: run}}}))
+    r = read_report(tmp_path, ProtocolConfig(TINY))["base"]["height"][0]
+    assert r["window_success_rate"] == pytest.approx(np.mean([0.05, 0.15, 0.3]), abs=1e-4)  # window [64, 128]
+    assert r["slow"] and r["takeoff_frames"] == 96 and r["final_success_rate"] == pytest.approx(1 / 3)
+    assert r["eval_curve"] == [[64, 0.0], [128, pytest.approx(1 / 3, abs=1e-4)]]
+    other = read_report(tmp_path, ProtocolConfig({**TINY, "window": [96, 128], "takeoff_success": 0.3}))
+    other = other["base"]["height"][0]
+    assert other["window_success_rate"] == pytest.approx(0.225, abs=1e-4) and not other["slow"]
+    assert other["takeoff_frames"] == 128
+    (tmp_path / "curves.csv").unlink()  # the table without its curves cannot be re-read
+    assert read_report(tmp_path, ProtocolConfig(TINY)) == {}
