@@ -23,6 +23,9 @@ configs:
   lrconst: [ppo.lr_schedule=constant]                     # no decay: lr 3e-4 to the end of the short budget
   # vnorm with a tenth of the entropy bonus: the policy may leave the near-uniform start sooner
   vnorm_ent: [ppo.reward_scaling=true, ppo.clip_value=false, ppo.entropy_coeff=0.001]
+  # a control, not a candidate: vnorm with each human's extra inputs attached to another human of the same
+  # env (one permutation per episode); for `oracle`, the column and its values without who they belong to
+  vnorm_shuffled: [ppo.reward_scaling=true, ppo.clip_value=false, policy.input_control=shuffled]
   # the default regime's task (goals 5-6 m, every human reacts to the robot) moving to the paper regime's
   # over the first half of the budget; the training window (1.25-1.5e6) is at the paper regime's task
   curriculum: [curriculum.frames=750000, "curriculum.goal_distance=[5.0,6.0]", curriculum.robot_visible_fraction=1.0]

@@ -31,7 +31,7 @@ from torchrl.envs.transforms import Transform
 from prism_rl import keys
 from prism_rl.eval.config import ABLATIONS, AblationConfig
 
-__all__ = ["ConstantAlpha", "ConstantZ", "ShuffleZ", "make_ablation"]
+__all__ = ["ConstantAlpha", "ConstantZ", "ShuffleAgentRows", "ShuffleZ", "make_ablation"]
 
 
 class _InputEdit(Transform):
@@ -87,31 +87,35 @@ class ConstantZ(_InputEdit):
         return td
 
 
-class ShuffleZ(_InputEdit):
-    """Permute z ``[*B, A, D]`` across the present humans of each env (``z_shuffled``).
+class ShuffleAgentRows(_InputEdit):
+    """Permute a per-agent entry ``[*B, A]`` or ``[*B, A, D]`` across the present humans of each env.
 
     Per env, one uniformly random permutation of its valid non-robot slots (``("agents", "valid")``
     ``[*B, A]``) is drawn when an episode starts (detected as a change of ``("agents", "id")``
     ``[*B, A]``, new for every episode) and applied at every step of it; the robot slot and absent
     slots keep their own rows. A random permutation may leave some humans in place (with one
-    human, none moves). Draws come from a generator seeded with ``seed``.
+    human, none moves). Draws come from a generator seeded with ``seed``: transforms of several keys
+    built with one seed move every key's rows the same way.
     """
 
-    def __init__(self, seed: int = 0, z_key: NestedKey = keys.PRISM_Z, valid_key: NestedKey = keys.AGENTS_VALID,
+    def __init__(self, key: NestedKey, seed: int = 0, valid_key: NestedKey = keys.AGENTS_VALID,
                  id_key: NestedKey = keys.AGENTS_ID, robot_index: int = 0):
-        super().__init__([z_key, valid_key, id_key])
-        self.z_key, self.valid_key, self.id_key = self.in_keys
-        self.out_keys = [self.z_key]
+        super().__init__([key, valid_key, id_key])
+        self.key, self.valid_key, self.id_key = self.in_keys
+        self.out_keys = [self.key]
         self.robot_index = int(robot_index)
         self.generator = torch.Generator().manual_seed(int(seed))
         self._sort_keys: torch.Tensor | None = None
         self._ids: torch.Tensor | None = None
 
     def _edit(self, td):
-        z, valid, ids = td.get(self.z_key), td.get(self.valid_key).to(torch.bool), td.get(self.id_key)
-        if z.shape[:-1] != valid.shape or ids.shape != valid.shape:
-            raise ValueError(f"ShuffleZ: z {list(z.shape)} must be [*B, A, D] with valid and id [*B, A], "
-                             f"got valid {list(valid.shape)}, id {list(ids.shape)}")
+        x, valid, ids = td.get(self.key), td.get(self.valid_key).to(torch.bool), td.get(self.id_key)
+        flat = x.shape == valid.shape
+        if flat:
+            x = x.unsqueeze(-1)
+        if x.shape[:-1] != valid.shape or ids.shape != valid.shape:
+            raise ValueError(f"{type(self).__name__}: {self.key} {list(td.get(self.key).shape)} must be [*B, A] or "
+                             f"[*B, A, D] with valid and id [*B, A], got valid {list(valid.shape)}, id {list(ids.shape)}")
         ids_cpu = ids.detach().cpu()
         if self._ids is None or self._ids.shape != ids_cpu.shape:
             new = torch.ones(ids_cpu.shape[:-1], dtype=torch.bool)
@@ -129,9 +133,20 @@ class ShuffleZ(_InputEdit):
         # movable slots first (ascending index, resp. in random order), the others after, in index order
         dest = torch.argsort(torch.where(movable, slots, inf), dim=-1, stable=True)
         src = torch.argsort(torch.where(movable, self._sort_keys, inf), dim=-1, stable=True)
-        source = torch.empty_like(dest).scatter_(-1, dest, src).to(z.device)
-        td.set(self.z_key, z.gather(-2, source[..., None].expand_as(z)))
+        source = torch.empty_like(dest).scatter_(-1, dest, src).to(x.device)
+        out = x.gather(-2, source[..., None].expand_as(x))
+        td.set(self.key, out.squeeze(-1) if flat else out)
         return td
+
+
+class ShuffleZ(ShuffleAgentRows):
+    """Permute z ``[*B, A, D]`` across the present humans of each env (``z_shuffled``): a
+    :class:`ShuffleAgentRows` of ``("prism", "z")``; alpha stays with its human."""
+
+    def __init__(self, seed: int = 0, z_key: NestedKey = keys.PRISM_Z, valid_key: NestedKey = keys.AGENTS_VALID,
+                 id_key: NestedKey = keys.AGENTS_ID, robot_index: int = 0):
+        super().__init__(z_key, seed, valid_key, id_key, robot_index)
+        self.z_key = self.key
 
 
 def make_ablation(name: str, config: AblationConfig | None = None) -> Transform | None:

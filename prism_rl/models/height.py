@@ -109,6 +109,7 @@ from prism_rl.keys import (
 __all__ = [
     "VARIANTS",
     "INPUT_SCALINGS",
+    "INPUT_CONTROLS",
     "ACTION_HEADS",
     "ROBOT_FEATURES",
     "EMBEDDING_KEY",
@@ -121,6 +122,7 @@ __all__ = [
     "HeightActorCritic",
     "make_height_actor_critic",
     "variant_in_keys",
+    "variant_extra_keys",
     "variant_needs_privileged",
     "min_lidar_rays",
 ]
@@ -129,6 +131,8 @@ __all__ = [
 VARIANTS = ("height", "prism", "oracle", "oracle_vis", "vis")
 #: Input scalings (config ``policy.input_scaling``).
 INPUT_SCALINGS = ("none", "standard")
+#: Controls of the per-human inputs (config ``policy.input_control``).
+INPUT_CONTROLS = ("none", "shuffled")
 #: extra per-agent inputs of each variant, after ``human_slot`` (the row width each adds)
 _VARIANT_EXTRAS = {"height": (), "prism": (PRISM_Z, PRISM_ALPHA), "oracle": (AGENTS_STIFFNESS,),
                    "oracle_vis": (AGENTS_STIFFNESS, AGENTS_SEES_ROBOT), "vis": (AGENTS_SEES_ROBOT,)}
@@ -184,6 +188,11 @@ class HeightConfig:
         position_scale / velocity_scale / turn_scale: metres, m/s, rad/s that ``standard`` maps to 1.
         stiffness_mean / stiffness_std: what ``standard`` centres and divides mu by.
         time_input: append the share of the time limit left to the robot node.
+        input_control: ``none`` or ``shuffled``: the env permutes the variant's per-human inputs (mu,
+            the visibility flag, z and alpha) among the humans of each env, one permutation per episode
+            (:func:`prism_rl.train.rollout.build_env`), in training and evaluation alike. The network
+            is unchanged: the control keeps the column and its distribution but not whose it is
+            (``height`` has no such input, so the option changes nothing there).
         init_gain: orthogonal-init gain of hidden linear layers of the heads.
         actor_out_gain / critic_out_gain: orthogonal-init gain of the output layers (small actor gain
             gives a near-uniform initial policy).
@@ -225,6 +234,7 @@ class HeightConfig:
     stiffness_mean: float = 0.5
     stiffness_std: float = 0.2887
     time_input: bool = False
+    input_control: str = "none"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -245,6 +255,7 @@ class HeightConfig:
         c.one_of("action_head", ACTION_HEADS)
         c.one_of("robot_features", ROBOT_FEATURES)
         c.one_of("input_scaling", INPUT_SCALINGS)
+        c.one_of("input_control", INPUT_CONTROLS)
         c.positive("position_scale", "velocity_scale", "turn_scale", "stiffness_std")
         c.positive("num_actions", "human_geometry_dim", "style_dim", "style_proj_dim", "robot_embed_dim",
                    "robot_out_dim", "human_embed_dim", "human_heads", "human_out_dim", "attn_dim",
@@ -279,6 +290,13 @@ class HeightConfig:
     @property
     def robot_feature_dim(self) -> int:
         return (5 if self.robot_features == "goal_frame" else 7) + int(self.time_input)
+
+
+def variant_extra_keys(variant: str) -> tuple:
+    """The per-agent keys ``[*B, A(, D)]`` that ``variant`` adds to each human's row (after ``human_slot``)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"policy.variant={variant!r} unknown; allowed: {', '.join(VARIANTS)}")
+    return _VARIANT_EXTRAS[variant]
 
 
 def variant_in_keys(variant: str, time_input: bool = False) -> list:

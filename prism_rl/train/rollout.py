@@ -51,7 +51,8 @@ def load_frozen_encoder(ref: EncoderRef, device: str) -> torch.nn.Module:
 
 def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic,
               encoder: torch.nn.Module | None, env_factory: Callable | None = None):
-    """The training / evaluation env: base env [+ PRISM transforms] + InitTracker + primer + RewardSum.
+    """The training / evaluation env: base env [+ PRISM transforms] [+ the shuffle control of
+    ``policy.input_control``] + InitTracker + primer + RewardSum.
 
     The factory's env mapping holds ``privileged: true`` for the variants that read ground truth
     (:func:`~prism_rl.models.height.variant_needs_privileged`), so only those envs output it."""
@@ -73,6 +74,11 @@ def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic
         style = prism_transforms(encoder, **{"history_output": "when_encoding", **dict(cfg.prism)})
         transforms += list(style.transforms) if isinstance(style, Compose) else (
             list(style) if isinstance(style, (list, tuple)) else [style])
+    if cfg.policy.input_control == "shuffled":  # the control: each extra input attached to the wrong human
+        from prism_rl.eval.ablations import ShuffleAgentRows
+        from prism_rl.models.height import variant_extra_keys
+
+        transforms += [ShuffleAgentRows(key, seed=seed) for key in variant_extra_keys(cfg.policy.variant)]
     transforms += [InitTracker(), net.make_primer(), RewardSum(in_keys=[keys.REWARD], out_keys=[EPISODE_RETURN_KEY])]
     return TransformedEnv(base, Compose(*transforms))
 

@@ -210,3 +210,40 @@ def test_only_the_ground_truth_variants_get_a_privileged_env(variant):
         assert wanted <= present
     finally:
         env.close()
+
+
+def test_shuffled_input_control_moves_every_extra_column_with_one_permutation():
+    """policy.input_control=shuffled: the real env's mu and flag stay those of the same crowd, attached to
+    other humans of the same env by one permutation per episode; the robot and absent slots keep theirs."""
+    from prism_rl.models import HeightActorCritic
+    from prism_rl.train.rollout import build_env
+
+    def rollout(control):
+        cfg = tiny_config("oracle_vis", policy={"variant": "oracle_vis", "input_control": control})
+        cfg.policy.lidar_rays = 180
+        env = build_env(cfg, 3, 0, HeightActorCritic(cfg.policy), None)
+        try:
+            return env.rollout(3, break_when_any_done=False)
+        finally:
+            env.close()
+
+    plain, shuffled = rollout("none"), rollout("shuffled")
+    valid = plain[keys.AGENTS_VALID]
+    assert torch.equal(valid, shuffled[keys.AGENTS_VALID]) and torch.equal(plain[keys.AGENTS_ID], shuffled[keys.AGENTS_ID])
+    mu, mu_s = plain[keys.AGENTS_STIFFNESS], shuffled[keys.AGENTS_STIFFNESS]
+    sees, sees_s = plain[keys.AGENTS_SEES_ROBOT], shuffled[keys.AGENTS_SEES_ROBOT]
+    same = lambda a, b: torch.allclose(a, b, equal_nan=True)  # noqa: E731  (the robot's and padding's mu: NaN)
+    assert same(mu_s[..., 0], mu[..., 0]) and same(mu_s[~valid], mu[~valid])
+    moved = False
+    for e in range(3):
+        humans = valid[e, 0].clone()
+        humans[0] = False
+        assert sorted(mu_s[e, 0, humans].tolist()) == sorted(mu[e, 0, humans].tolist())
+        # one permutation for both columns: (mu, flag) pairs travel together, and stay fixed in the episode
+        pairs = sorted(zip(mu[e, 0, humans].tolist(), sees[e, 0, humans].tolist()))
+        assert sorted(zip(mu_s[e, 0, humans].tolist(), sees_s[e, 0, humans].tolist())) == pairs
+        assert torch.equal(mu_s[e, 1, humans], mu_s[e, 0, humans])
+        moved |= not torch.equal(mu_s[e, 0, humans], mu[e, 0, humans])
+    assert moved
+    with pytest.raises(ConfigError, match=r"input_control='swap'.*none, shuffled"):
+        HeightConfig(input_control="swap")
