@@ -47,7 +47,7 @@ import numpy as np
 from prism_rl.io import atomic_write_text, read_jsonl
 
 __all__ = ["ProtocolConfig", "load_protocol", "run_overrides", "window_rates", "takeoff_frame", "run_figures", "read_run",
-           "read_report", "summarise", "main"]
+           "read_report", "summarise", "same_seed_pairs", "main"]
 
 log = logging.getLogger(__name__)
 
@@ -286,6 +286,35 @@ def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]])
     return out
 
 
+def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> dict[str, dict[str, Any]]:
+    """Per arm other than ``height``: every (config, seed) that both it and ``height`` ran, pooled over the
+    configs, with the held-out success difference arm - height of each pair, how many are below zero, the
+    mean difference with its 95 % Student-t interval and the two-sided sign test's p (ties left out).
+    The two runs of a pair share the seed, not the initial weights (the networks differ in width)."""
+    from scipy.stats import binomtest
+    from scipy.stats import t as student_t
+
+    arms = sorted({a for c in runs.values() for a in c if a != "height"})
+    out: dict[str, dict[str, Any]] = {}
+    for arm in arms:
+        pairs = [[config, seed, float(a[arm][seed]["final_success_rate"] - a["height"][seed]["final_success_rate"])]
+                 for config, a in runs.items() if arm in a and "height" in a
+                 for seed in sorted(a[arm]) if seed in a["height"]]
+        if not pairs:
+            continue
+        d = np.array([p[2] for p in pairs])
+        lower, higher = int((d < 0).sum()), int((d > 0).sum())
+        entry = {"pairs": pairs, "n": len(pairs), "lower": lower, "higher": higher, "mean_diff": float(d.mean()),
+                 "low": float("nan"), "high": float("nan"), "sign_p": float("nan")}
+        if len(d) >= 2 and d.std() > 0:
+            half = student_t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
+            entry["low"], entry["high"] = float(d.mean() - half), float(d.mean() + half)
+        if lower + higher:
+            entry["sign_p"] = float(binomtest(lower, lower + higher, 0.5).pvalue)
+        out[arm] = entry
+    return out
+
+
 def _fmt(ci: Mapping[str, Any]) -> str:
     if not math.isfinite(ci["mean"]):
         return "-"
@@ -299,8 +328,9 @@ def _takeoffs(frames: Sequence[int | None]) -> str:
     return ", ".join("never" if f is None else f"{f / 1e6:.2f}" for f in frames)
 
 
-def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig, command: str) -> str:
-    """The protocol table: one row per config and arm."""
+def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig, command: str,
+             pairs: Mapping[str, Mapping[str, Any]] | None = None) -> str:
+    """The protocol table: one row per config and arm; then the same-seed pairs (:func:`same_seed_pairs`)."""
     lo, hi = (f"{w / 1e6:g}e6" for w in protocol.window)
     lines = [
         "| config | arm | seeds | slow seeds | take-off (1e6 frames) | held-out success | vs height | human coll. | "
@@ -322,8 +352,18 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
               f"window: mean over the updates between {lo} and {hi} frames of the success rate of the last "
               f"training episodes; slow: window success <= {protocol.slow_threshold}; take-off: per seed, the first "
               f"frame at which that success reaches {protocol.takeoff_success}. Intervals: Student-t "
-              "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference across seeds.", "",
-              "```", command, "```", ""]
+              "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference across seeds.", ""]
+    if pairs:
+        lines += ["| arm - height, same seed, every config | pairs | arm lower | mean difference [95 % t] | sign test p |",
+                  "|---|---|---|---|---|"]
+        for arm, e in pairs.items():
+            ci = "" if not math.isfinite(e["low"]) else f" [{e['low']:+.3f}, {e['high']:+.3f}]"
+            p = "-" if not math.isfinite(e["sign_p"]) else f"{e['sign_p']:.3f}"
+            lines.append(f"| {arm} | {e['n']} | {e['lower']} | {e['mean_diff']:+.3f}{ci} | {p} |")
+        lines += ["", "Held-out success of each (config, seed) that the arm and `height` both ran, pooled over the "
+                  "configs (different learners); a pair shares the seed, not the initial weights. Sign test: "
+                  "two-sided, ties left out.", ""]
+    lines += ["```", command, "```", ""]
     return "\n".join(lines)
 
 
@@ -455,17 +495,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             for c in all_configs if c in merged}
     command = "python -m prism_rl.bench robustness " + " ".join(sys.argv[1:] if argv is None else argv)
     summary = summarise(runs)
+    pairs = same_seed_pairs(runs)
     payload = {"command": command, "protocol": {f: getattr(protocol, f) for f in ProtocolConfig.FIELDS},
-               "summary": summary,
+               "summary": summary, "pairs": pairs,
                "runs": {c: {a: {str(s): {k: v for k, v in r.items() if "curve" not in k} for s, r in seeds_.items()}
                             for a, seeds_ in arms_.items()} for c, arms_ in runs.items()}}
     if runs:
         out_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out_dir / "results.json", json.dumps(payload, indent=1) + "\n")
-        atomic_write_text(out_dir / "results.md", markdown(summary, protocol, command))
+        atomic_write_text(out_dir / "results.md", markdown(summary, protocol, command, pairs))
         plot(runs, protocol, out_dir / "curves.png")
         atomic_write_text(out_dir / "curves.csv", curves_csv(runs))
-        print(markdown(summary, protocol, command))  # the command's output: the table (stdout)
+        print(markdown(summary, protocol, command, pairs))  # the command's output: the table (stdout)
     else:
         log.info("[robustness] no finished run to report yet")
     return payload

@@ -158,3 +158,24 @@ def test_a_report_is_reread_with_this_protocols_window_and_thresholds(tmp_path):
     assert other["takeoff_frames"] == 128
     (tmp_path / "curves.csv").unlink()  # the table without its curves cannot be re-read
     assert read_report(tmp_path, ProtocolConfig(TINY)) == {}
+
+
+def test_same_seed_pairs_pool_every_config_and_give_a_sign_test():
+    from scipy.stats import binomtest
+
+    from prism_rl.eval.protocol import same_seed_pairs
+
+    def run(final):
+        return {"final_success_rate": final}
+
+    runs = {"a": {"height": {0: run(0.5), 1: run(0.4)}, "oracle": {0: run(0.3), 1: run(0.4), 2: run(0.9)}},
+            "b": {"height": {0: run(0.6)}, "oracle": {0: run(0.2)}},
+            "c": {"oracle": {0: run(0.9)}}}  # no height: no pair
+    e = same_seed_pairs(runs)["oracle"]
+    assert [p[:2] for p in e["pairs"]] == [["a", 0], ["a", 1], ["b", 0]]
+    assert [p[2] for p in e["pairs"]] == pytest.approx([-0.2, 0.0, -0.4])
+    assert (e["n"], e["lower"], e["higher"]) == (3, 2, 0)
+    assert e["mean_diff"] == pytest.approx(-0.2) and e["low"] < -0.2 < e["high"]
+    assert e["sign_p"] == pytest.approx(binomtest(2, 2, 0.5).pvalue)  # the tie left out
+    assert "| oracle | 3 | 2 | -0.200 [" in markdown({}, ProtocolConfig(TINY), "x", same_seed_pairs(runs))
+    assert same_seed_pairs({"a": {"height": {0: run(0.5)}}}) == {}
