@@ -247,3 +247,29 @@ def test_shuffled_input_control_moves_every_extra_column_with_one_permutation():
     assert moved
     with pytest.raises(ConfigError, match=r"input_control='swap'.*none, shuffled"):
         HeightConfig(input_control="swap")
+
+
+def test_the_privileged_env_is_the_same_env_with_two_more_keys():
+    """The oracle's env differs from HEIGHT's only by the ground-truth keys: under the same actions every
+    other entry (observations, rewards, dones, episode statistics) is the same."""
+    from prism_rl.models import HeightActorCritic
+    from prism_rl.train.rollout import build_env
+
+    def rollout(variant):
+        cfg = tiny_config(variant)
+        cfg.policy.lidar_rays = 180
+        env = build_env(cfg, 2, 7, HeightActorCritic(cfg.policy), None)
+        g = torch.Generator().manual_seed(0)
+        try:
+            return env.rollout(40, policy=lambda td: td.set("action", torch.randint(0, 9, (2,), generator=g)),
+                               break_when_any_done=False)
+        finally:
+            env.close()
+
+    plain, privileged = rollout("height"), rollout("oracle")
+    shared = set(plain.keys(True, True))
+    assert set(privileged.keys(True, True)) - shared == {("next", *k) for k in keys.PRIVILEGED_KEYS} | set(keys.PRIVILEGED_KEYS)
+    for key in shared:
+        a, b = plain[key], privileged[key]
+        same = torch.allclose(a, b, equal_nan=True) if a.dtype.is_floating_point else torch.equal(a, b)
+        assert same, key
