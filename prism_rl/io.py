@@ -116,9 +116,12 @@ def _feed(digest, obj: Any) -> None:
     elif hasattr(obj, "detach") and hasattr(obj, "dtype"):  # a torch tensor
         import torch
 
-        t = obj.detach().cpu().contiguous()
+        t = obj.detach().cpu()
         digest.update(f"tensor:{t.dtype}:{tuple(t.shape)}:".encode())
-        digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        # a fresh dense copy: any strides (a corrupted file can give a one-element tensor stride 254,
+        # which .contiguous() keeps) hash as the values in row-major order
+        flat = torch.empty(t.numel(), dtype=t.dtype).copy_(t.reshape(-1))
+        digest.update(flat.view(torch.uint8).numpy().tobytes())
     elif hasattr(obj, "tobytes") and hasattr(obj, "dtype"):  # a numpy array
         import numpy as np
 

@@ -24,45 +24,22 @@ Examples:
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from prism_rl import keys
 from prism_rl.eval.config import ABLATIONS, AblationConfig
+from prism_rl.transforms.edits import InputEdit, ShuffleAgentRows
 
-__all__ = ["ConstantAlpha", "ConstantZ", "ShuffleAgentRows", "ShuffleZ", "make_ablation"]
+_AFTER_PRISM = "append this transform after the PRISM transforms (prism_rl.transforms.prism_transforms)"
 
-
-class _InputEdit(Transform):
-    """Stateless edit of observation entries on every reset and step (specs unchanged)."""
-
-    def __init__(self, in_keys: list[NestedKey]):
-        keys_ = [unravel_key(k) for k in in_keys]
-        super().__init__(in_keys=keys_, out_keys=keys_)
-
-    def _edit(self, td: TensorDictBase) -> TensorDictBase:
-        raise NotImplementedError
-
-    def _check(self, td: TensorDictBase) -> None:
-        for key in self.in_keys:
-            if td.get(key, None) is None:
-                raise KeyError(f"{type(self).__name__}: {key} not found; append this transform after the PRISM "
-                               "transforms (prism_rl.transforms.prism_transforms)")
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self._check(next_tensordict)
-        return self._edit(next_tensordict)
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict_reset)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self._call(tensordict)
+__all__ = ["ConstantAlpha", "ConstantZ", "ShuffleZ", "make_ablation"]
 
 
-class ConstantAlpha(_InputEdit):
+class ConstantAlpha(InputEdit):
     """alpha ``[*B, A]`` := ``value`` (``alpha_removed``)."""
+
+    hint = _AFTER_PRISM
 
     def __init__(self, value: float = 0.0, alpha_key: NestedKey = keys.PRISM_ALPHA):
         super().__init__([alpha_key])
@@ -74,8 +51,10 @@ class ConstantAlpha(_InputEdit):
         return td
 
 
-class ConstantZ(_InputEdit):
+class ConstantZ(InputEdit):
     """z ``[*B, A, D]`` := ``value`` (``z_zeroed``)."""
+
+    hint = _AFTER_PRISM
 
     def __init__(self, value: float = 0.0, z_key: NestedKey = keys.PRISM_Z):
         super().__init__([z_key])
@@ -87,61 +66,11 @@ class ConstantZ(_InputEdit):
         return td
 
 
-class ShuffleAgentRows(_InputEdit):
-    """Permute a per-agent entry ``[*B, A]`` or ``[*B, A, D]`` across the present humans of each env.
-
-    Per env, one uniformly random permutation of its valid non-robot slots (``("agents", "valid")``
-    ``[*B, A]``) is drawn when an episode starts (detected as a change of ``("agents", "id")``
-    ``[*B, A]``, new for every episode) and applied at every step of it; the robot slot and absent
-    slots keep their own rows. A random permutation may leave some humans in place (with one
-    human, none moves). Draws come from a generator seeded with ``seed``: transforms of several keys
-    built with one seed move every key's rows the same way.
-    """
-
-    def __init__(self, key: NestedKey, seed: int = 0, valid_key: NestedKey = keys.AGENTS_VALID,
-                 id_key: NestedKey = keys.AGENTS_ID, robot_index: int = 0):
-        super().__init__([key, valid_key, id_key])
-        self.key, self.valid_key, self.id_key = self.in_keys
-        self.out_keys = [self.key]
-        self.robot_index = int(robot_index)
-        self.generator = torch.Generator().manual_seed(int(seed))
-        self._sort_keys: torch.Tensor | None = None
-        self._ids: torch.Tensor | None = None
-
-    def _edit(self, td):
-        x, valid, ids = td.get(self.key), td.get(self.valid_key).to(torch.bool), td.get(self.id_key)
-        flat = x.shape == valid.shape
-        if flat:
-            x = x.unsqueeze(-1)
-        if x.shape[:-1] != valid.shape or ids.shape != valid.shape:
-            raise ValueError(f"{type(self).__name__}: {self.key} {list(td.get(self.key).shape)} must be [*B, A] or "
-                             f"[*B, A, D] with valid and id [*B, A], got valid {list(valid.shape)}, id {list(ids.shape)}")
-        ids_cpu = ids.detach().cpu()
-        if self._ids is None or self._ids.shape != ids_cpu.shape:
-            new = torch.ones(ids_cpu.shape[:-1], dtype=torch.bool)
-            self._sort_keys = torch.empty(ids_cpu.shape, dtype=torch.float64)
-        else:
-            new = (ids_cpu != self._ids).any(-1)
-        if new.any():
-            self._sort_keys[new] = torch.rand((int(new.sum()), ids_cpu.shape[-1]), generator=self.generator,
-                                              dtype=torch.float64)
-        self._ids = ids_cpu.clone()
-        movable = valid.detach().cpu().clone()
-        movable[..., self.robot_index] = False
-        slots = torch.arange(movable.shape[-1], dtype=torch.float64).expand(movable.shape)
-        inf = torch.tensor(float("inf"), dtype=torch.float64)
-        # movable slots first (ascending index, resp. in random order), the others after, in index order
-        dest = torch.argsort(torch.where(movable, slots, inf), dim=-1, stable=True)
-        src = torch.argsort(torch.where(movable, self._sort_keys, inf), dim=-1, stable=True)
-        source = torch.empty_like(dest).scatter_(-1, dest, src).to(x.device)
-        out = x.gather(-2, source[..., None].expand_as(x))
-        td.set(self.key, out.squeeze(-1) if flat else out)
-        return td
-
-
 class ShuffleZ(ShuffleAgentRows):
     """Permute z ``[*B, A, D]`` across the present humans of each env (``z_shuffled``): a
-    :class:`ShuffleAgentRows` of ``("prism", "z")``; alpha stays with its human."""
+    :class:`~prism_rl.transforms.edits.ShuffleAgentRows` of ``("prism", "z")``; alpha stays with its human."""
+
+    hint = _AFTER_PRISM
 
     def __init__(self, seed: int = 0, z_key: NestedKey = keys.PRISM_Z, valid_key: NestedKey = keys.AGENTS_VALID,
                  id_key: NestedKey = keys.AGENTS_ID, robot_index: int = 0):

@@ -153,7 +153,7 @@ def reference_policy(variant: str, env_cfg: Mapping[str, Any], *, device: str = 
 class _EnvRecipe:
     """What :func:`prism_rl.train.rollout.build_env` reads of a training config, rebuilt from a
     checkpoint's ``evaluation`` record: the env mapping, the device, the PRISM transforms' options
-    and the policy variant."""
+    and the policy variant with its input control."""
 
     env: dict
     device: str
@@ -164,6 +164,7 @@ class _EnvRecipe:
 @dataclass(frozen=True)
 class _Variant:
     variant: str
+    input_control: str = "none"
 
 
 def load_checkpoint_policy(path: str, eval_env: Mapping[str, Any], *, device: str = "cpu", eval_seed: int = 0,
@@ -249,6 +250,7 @@ def _recorded_recipe(record: Mapping[str, Any], env_cfg: dict, device: str, enco
 
     try:
         variant, seed, train_eval_seed = str(record["variant"]), int(record["seed"]), int(record["eval_seed"])
+        input_control = str(record.get("input_control", "none"))  # a record without the field: none
         prism = dict(record.get("prism") or {})
         enc = record.get("encoder")
     except (KeyError, TypeError, ValueError) as err:
@@ -272,7 +274,7 @@ def _recorded_recipe(record: Mapping[str, Any], env_cfg: dict, device: str, enco
             ref = EncoderRef(checkpoint=encoder_path, untrained=bool(enc.get("untrained", False)),
                              config=dict(enc.get("config") or {}))
             encoder = load_frozen_encoder(ref, device)
-    return _EnvRecipe(env_cfg, device, prism, _Variant(variant)), encoder, seed, train_eval_seed, encoder_path
+    return _EnvRecipe(env_cfg, device, prism, _Variant(variant, input_control)), encoder, seed, train_eval_seed, encoder_path
 
 
 def _legacy_recipe(payload: Mapping[str, Any], env_cfg: dict, device: str, encoder_checkpoint: str | None, path):

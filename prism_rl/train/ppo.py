@@ -324,12 +324,13 @@ class PolicyTrainer:
     def evaluation_record(self) -> dict[str, Any]:
         """What evaluation needs to rebuild this policy's env wrapper (the checkpoint's ``evaluation``
         entry, :func:`prism_rl.eval.policies.load_checkpoint_policy`): the variant, the training seed and
-        held-out seed, the env mapping, the PRISM transforms' options, the network's input scaling, and
+        held-out seed, the env mapping, the PRISM transforms' options, the network's input scaling and input control, and
         the encoder (its path and signature; an untrained one's weights, so it is rebuilt exactly)."""
         cfg = self.cfg
         record = {
             "variant": cfg.policy.variant, "seed": cfg.seed, "eval_seed": cfg.eval.seed, "env": dict(cfg.env),
             "prism": dict(cfg.prism), "input_scaling": cfg.policy.input_scaling,
+            "input_control": cfg.policy.input_control,
             "encoder": None if self.encoder is None else {
                 "checkpoint": cfg.encoder.checkpoint, "untrained": cfg.encoder.untrained,
                 "config": dict(cfg.encoder.config), "signature": self.signature["encoder"]},

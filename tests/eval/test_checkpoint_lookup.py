@@ -95,11 +95,11 @@ def test_validation_leaves_the_config_as_given(tmp_path, monkeypatch):
 
 
 # ==================================================================== the evaluation record
-def _train(run, variant):
+def _train(run, variant, **policy):
     from prism_rl.train.ppo import train
 
     cfg = {"seed": 3, "total_frames": 16, "run_name": run.name, "progress": False, "logger": "none",
-           "env": {"setting": "train"}, "policy": {"variant": variant}, "prism": {"every": 2, "gate_radius": 10.0},
+           "env": {"setting": "train"}, "policy": {"variant": variant, **policy}, "prism": {"every": 2, "gate_radius": 10.0},
            "ppo": {"num_envs": 2, "rollout_steps": 8, "minibatches": 1, "epochs": 1}, "eval": {"every": 0, "seed": 77}}
     if variant == "prism":
         cfg["encoder"] = {"untrained": True, "config": {"d_model": 16, "heads": 2, "D": 8, "T": 4}}
@@ -130,6 +130,7 @@ def test_the_record_rebuilds_the_env_and_old_checkpoints_fall_back_to_the_traini
     assert (record["variant"], record["seed"], record["eval_seed"], record["prism"]) == (
         variant, 3, 77, {"every": 2, "gate_radius": 10.0})
     assert record["env"] == {"setting": "train"} and record["input_scaling"] == "none"
+    assert record["input_control"] == "none"
     if variant == "prism":
         assert record["encoder"]["signature"] == payload["signature"]["encoder"]
         assert record["encoder"]["checkpoint"] is None and "state_dict" in record["encoder"]
@@ -150,3 +151,31 @@ def test_the_record_rebuilds_the_env_and_old_checkpoints_fall_back_to_the_traini
         assert a["next", "prism", "alpha"].abs().sum() > 0
     else:
         assert ("agents", "stiffness") in a["next"].keys(True)  # the privileged key the oracle reads
+
+
+def test_a_shuffled_control_is_evaluated_with_its_shuffle(tmp_path):
+    """A policy trained with policy.input_control=shuffled plays its evaluation episodes with the mu of
+    each env's humans permuted, as in training; the plain oracle's evaluation env keeps mu in place."""
+    from prism_rl.eval.episodes import make_eval_scenarios
+    from prism_rl.eval.policies import load_checkpoint_policy
+    from prism_rl.sim import make_config
+    from prism_rl.train.checkpoint import load_policy_checkpoint
+    from prism_rl.transforms.edits import ShuffleAgentRows
+
+    env = {"setting": "train", "time_limit": 2.0}
+    scenarios = make_eval_scenarios(make_config("train", time_limit=2.0), 2, 11)
+    mus = {}
+    for control in ("none", "shuffled"):
+        path = _train(tmp_path / f"oracle_{control}", "oracle", input_control=control)
+        assert load_policy_checkpoint(path)["evaluation"]["input_control"] == control
+        bundle = load_checkpoint_policy(str(path), env, eval_seed=11)
+        built = bundle.make_env(2, scenarios)
+        try:
+            shuffles = [t for t in built.transform if isinstance(t, ShuffleAgentRows)]
+        finally:
+            built.close()
+        assert [t.key for t in shuffles] == ([] if control == "none" else [("agents", "stiffness")])
+        mus[control] = _actions(bundle, scenarios, steps=1)["next", "agents", "stiffness"]
+    valid = ~torch.isnan(mus["none"])
+    assert not torch.equal(mus["none"][valid], mus["shuffled"][valid])
+    assert sorted(mus["none"][valid].tolist()) == sorted(mus["shuffled"][valid].tolist())

@@ -320,3 +320,15 @@ def test_a_fresh_run_that_fails_before_its_first_checkpoint_leaves_nothing(tmp_p
     assert not run_dir.exists()
     train(tiny_config("height", logger="tensorboard", run_name="ok"), run_dir, env_factory=fake_env_factory)
     assert (run_dir / "checkpoints" / "final.pt").is_file()
+
+
+def test_the_content_checksum_reads_values_not_strides():
+    """A one-element tensor with an odd stride (what a flipped byte in data.pkl can give) or a transposed
+    view hashes as its values: the checksum then tells a changed file from an intact one, never raises."""
+    from prism_rl.io import content_sha256
+
+    odd = torch.as_strided(torch.arange(300.0), (1,), (254,), 3)
+    assert content_sha256({"w": odd}) == content_sha256({"w": torch.tensor([3.0])})
+    x = torch.arange(12.0).reshape(3, 4)
+    assert content_sha256({"w": x.t()}) == content_sha256({"w": x.t().contiguous()})
+    assert content_sha256({"w": x.t()}) != content_sha256({"w": x})  # shape and order count

@@ -6,7 +6,7 @@ import importlib
 import pytest
 
 MODULES = ["prism_rl.transforms", "prism_rl.transforms.history", "prism_rl.transforms.style",
-           "prism_rl.transforms.confidence", "prism_rl.models.encoder"]
+           "prism_rl.transforms.confidence", "prism_rl.transforms.edits", "prism_rl.models.encoder"]
 
 
 @pytest.mark.parametrize("name", MODULES)
