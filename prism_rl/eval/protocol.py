@@ -292,7 +292,8 @@ def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, An
     mean difference with its 95 % Student-t interval and the two-sided sign test's p (ties left out).
     The two runs of a pair share the seed, not the initial weights (the networks differ in width)."""
     from scipy.stats import binomtest
-    from scipy.stats import t as student_t
+
+    from prism_rl.eval.stats import t_interval
 
     arms = sorted({a for c in runs.values() for a in c if a != "height"})
     out: dict[str, dict[str, Any]] = {}
@@ -307,8 +308,7 @@ def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, An
         entry = {"pairs": pairs, "n": len(pairs), "lower": lower, "higher": higher, "mean_diff": float(d.mean()),
                  "low": float("nan"), "high": float("nan"), "sign_p": float("nan")}
         if len(d) >= 2 and d.std() > 0:
-            half = student_t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / np.sqrt(len(d))
-            entry["low"], entry["high"] = float(d.mean() - half), float(d.mean() + half)
+            entry["low"], entry["high"] = t_interval(d)
         if lower + higher:
             entry["sign_p"] = float(binomtest(lower, lower + higher, 0.5).pvalue)
         out[arm] = entry
