@@ -75,10 +75,11 @@ def build_env(cfg: TrainConfig, num_envs: int, seed: int, net: HeightActorCritic
         transforms += list(style.transforms) if isinstance(style, Compose) else (
             list(style) if isinstance(style, (list, tuple)) else [style])
     if cfg.policy.input_control == "shuffled":  # the control: each extra input attached to the wrong human
-        from prism_rl.transforms.edits import ShuffleAgentRows
         from prism_rl.models.height import variant_extra_keys
+        from prism_rl.transforms.edits import ShuffleAgentRows
 
-        transforms += [ShuffleAgentRows(key, seed=seed) for key in variant_extra_keys(cfg.policy.variant)]
+        extras = variant_extra_keys(cfg.policy.variant)
+        transforms += [ShuffleAgentRows(list(extras), seed=seed)] if extras else []
     transforms += [InitTracker(), net.make_primer(), RewardSum(in_keys=[keys.REWARD], out_keys=[EPISODE_RETURN_KEY])]
     return TransformedEnv(base, Compose(*transforms))
 

@@ -174,7 +174,7 @@ def test_a_shuffled_control_is_evaluated_with_its_shuffle(tmp_path):
             shuffles = [t for t in built.transform if isinstance(t, ShuffleAgentRows)]
         finally:
             built.close()
-        assert [t.key for t in shuffles] == ([] if control == "none" else [("agents", "stiffness")])
+        assert [k for t in shuffles for k in t.entries] == ([] if control == "none" else [("agents", "stiffness")])
         mus[control] = _actions(bundle, scenarios, steps=1)["next", "agents", "stiffness"]
     valid = ~torch.isnan(mus["none"])
     assert not torch.equal(mus["none"][valid], mus["shuffled"][valid])
