@@ -11,7 +11,7 @@ defaults:
   - env: train          # conf/env/*.yaml: setting + SimConfig overrides (`+env.<field>=...` adds one)
   - regime: default     # conf/regime/*.yaml: default | paper (merged into env; explicit env.* overrides win)
   - policy: height      # height | prism | oracle | oracle_vis | vis (conf/policy/)
-  - ppo: default        # default (CPU-tuned) | epochs4 (4 epochs x 4 minibatches, docs/results) | height_paper (conf/ppo/)
+  - ppo: default        # default (CPU-tuned) | epochs4 (4 epochs x 4 minibatches, docs/results) | vnorm (return scaling, no value clipping) | height_paper (conf/ppo/)
   - _self_
 
 # <variant>_<setting>[_<regime>]_seed<seed>: the regime only outside the default one

@@ -65,6 +65,12 @@ def test_presets_are_overlays_of_the_default():
     assert default == _plain(dataclasses.asdict(PPOConfig()))
     epochs4 = _composed(["ppo=epochs4"])["ppo"]
     assert {k: v for k, v in epochs4.items() if default[k] != v} == {"epochs": 4, "minibatches": 4}
+    vnorm = _composed(["ppo=vnorm"])["ppo"]
+    assert {k: v for k, v in vnorm.items() if default[k] != v} == {"reward_scaling": True, "clip_value": False}
+    # the preset is the protocol's `vnorm` learner (conf/bench/robustness.yaml), composed either way
+    from prism_rl.eval.protocol import load_protocol
+
+    assert _composed(load_protocol().configs["vnorm"])["ppo"] == vnorm
     paper = _composed(["ppo=height_paper"])["ppo"]
     assert {k: v for k, v in paper.items() if default[k] != v} == {
         "num_envs": 28, "rollout_steps": 30, "epochs": 5, "minibatches": 2, "lr": 5e-5, "lr_final_fraction": 0.0}
