@@ -31,3 +31,6 @@ configs:
   curriculum: [curriculum.frames=750000, "curriculum.goal_distance=[5.0,6.0]", curriculum.robot_visible_fraction=1.0]
   combined: [ppo.reward_scaling=true, ppo.clip_value=false, ppo.time_limit=terminal, policy.time_input=true,
              policy.input_scaling=standard]
+# control config -> the config it is read against: the report compares each control arm with the same arm
+# and with `height` of that config (the control's own `height` would train the same network on the same inputs)
+controls: {vnorm_shuffled: vnorm}

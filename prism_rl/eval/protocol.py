@@ -61,11 +61,14 @@ class ProtocolConfig:
     """``conf/bench/robustness.yaml``, checked: every problem names the field and what is allowed."""
 
     FIELDS = ("frames", "window", "slow_threshold", "takeoff_success", "final_episodes", "regime", "seeds", "arms",
-              "common", "configs")
+              "common", "configs", "controls")
+    #: fields a protocol file may leave out, with their default
+    OPTIONAL = {"controls": {}}
 
     def __init__(self, values: Mapping[str, Any]):
         from prism_rl.models.height import VARIANTS
 
+        values = {**self.OPTIONAL, **values}
         unknown = sorted(set(values) - set(self.FIELDS))
         missing = sorted(set(self.FIELDS) - set(values))
         problems = [f"unknown field(s) {unknown}; known: {', '.join(self.FIELDS)}"] if unknown else []
@@ -82,6 +85,7 @@ class ProtocolConfig:
         self.arms = list(values["arms"])
         self.common = [str(o) for o in values["common"]]
         self.configs = {str(k): [str(o) for o in v] for k, v in dict(values["configs"]).items()}
+        self.controls = {str(k): str(v) for k, v in dict(values["controls"] or {}).items()}
 
         def need(ok: bool, field: str, what: str) -> None:
             if not ok:
@@ -101,6 +105,9 @@ class ProtocolConfig:
              "seeds", "must be distinct integers >= 0")
         need(all(a in VARIANTS for a in self.arms), "arms", f"must be policy variants of {', '.join(VARIANTS)}")
         need(bool(self.configs), "configs", "must name at least one config")
+        need(all(c in self.configs and r in self.configs and c != r and r not in self.controls
+                 for c, r in self.controls.items()), "controls",
+             f"must map a control config to another, non-control config (configs: {', '.join(self.configs)})")
         if problems:
             raise ValueError("robustness protocol: " + "; ".join(problems))
 
@@ -261,10 +268,23 @@ def _welch(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
     return {"diff": diff, "low": float(ci.low), "high": float(ci.high)}
 
 
-def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> dict[str, dict[str, Any]]:
+def _height_of(runs: Mapping[str, Mapping[str, Any]], config: str, controls: Mapping[str, str]):
+    """The ``height`` runs a config's arms are compared with: its own, else its reference config's
+    (``controls``), else None."""
+    for c in (config, controls.get(config)):
+        if c in runs and "height" in runs[c]:
+            return runs[c]["height"]
+    return None
+
+
+def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]],
+              controls: Mapping[str, str] | None = None) -> dict[str, dict[str, Any]]:
     """``runs[config][arm][seed]`` (:func:`read_run` figures) -> per config and arm: seeds, slow seeds,
     held-out and training-window figures (mean and logit-scale Student-t interval across seeds), and ``vs_height``
-    (Welch's interval of the held-out success difference from ``height`` of the same config)."""
+    (Welch's interval of the held-out success difference from ``height`` of the same config, or of the
+    reference config of a control config without its own). ``controls``: control config -> reference
+    config; a control's arm also gets ``vs_reference`` (Welch, against the same arm of the reference)."""
+    controls = controls or {}
     out: dict[str, dict[str, Any]] = {}
     for config, arms in runs.items():
         out[config] = {}
@@ -277,30 +297,47 @@ def summarise(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]])
                 episodes = n.pop() if name.startswith("final_") and len(n) == 1 else None
                 entry[name] = _mean_ci([r[name] for r in rows], episodes)
             out[config][arm] = entry
-        if "height" in arms:
-            base = [arms["height"][s]["final_success_rate"] for s in sorted(arms["height"])]
-            for arm, seeds in arms.items():
-                if arm != "height":
-                    out[config][arm]["vs_height"] = _welch(
-                        [seeds[s]["final_success_rate"] for s in sorted(seeds)], base)
+        height = _height_of(runs, config, controls)
+        reference = runs.get(controls.get(config), {})
+        for arm, seeds in arms.items():
+            success = [seeds[s]["final_success_rate"] for s in sorted(seeds)]
+            if height is not None and arm != "height":
+                out[config][arm]["vs_height"] = _welch(
+                    success, [height[s]["final_success_rate"] for s in sorted(height)])
+            if arm in reference:
+                out[config][arm]["vs_reference"] = _welch(
+                    success, [reference[arm][s]["final_success_rate"] for s in sorted(reference[arm])])
     return out
 
 
-def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]]) -> dict[str, dict[str, Any]]:
+def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, Any]]]],
+                    controls: Mapping[str, str] | None = None) -> dict[str, dict[str, Any]]:
     """Per arm other than ``height``: every (config, seed) that both it and ``height`` ran, pooled over the
     configs, with the held-out success difference arm - height of each pair, how many are below zero, the
     mean difference with its 95 % Student-t interval and the two-sided sign test's p (ties left out).
-    The two runs of a pair share the seed, not the initial weights (the networks differ in width)."""
+    The two runs of a pair share the seed, not the initial weights (the networks differ in width).
+    A control config (``controls``: control -> reference config) is not pooled: its arm has its own row,
+    ``"<arm> (<control>)"``, against the ``height`` of its reference when it has none of its own."""
     from scipy.stats import binomtest
 
     from prism_rl.eval.stats import t_interval
 
-    arms = sorted({a for c in runs.values() for a in c if a != "height"})
+    controls = controls or {}
+    groups: dict[str, list] = {}
+    for config, arms in runs.items():
+        height = _height_of(runs, config, controls)
+        if height is None:
+            continue
+        for arm, seeds in arms.items():
+            if arm == "height":
+                continue
+            key = f"{arm} ({config})" if config in controls else arm
+            groups.setdefault(key, []).extend(
+                [config, seed, float(seeds[seed]["final_success_rate"] - height[seed]["final_success_rate"])]
+                for seed in sorted(seeds) if seed in height)
     out: dict[str, dict[str, Any]] = {}
-    for arm in arms:
-        pairs = [[config, seed, float(a[arm][seed]["final_success_rate"] - a["height"][seed]["final_success_rate"])]
-                 for config, a in runs.items() if arm in a and "height" in a
-                 for seed in sorted(a[arm]) if seed in a["height"]]
+    for key in sorted(groups, key=lambda k: (" (" in k, k)):
+        pairs = groups[key]
         if not pairs:
             continue
         d = np.array([p[2] for p in pairs])
@@ -311,7 +348,7 @@ def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, An
             entry["low"], entry["high"] = t_interval(d)
         if lower + higher:
             entry["sign_p"] = float(binomtest(lower, lower + higher, 0.5).pvalue)
-        out[arm] = entry
+        out[key] = entry
     return out
 
 
@@ -328,9 +365,16 @@ def _takeoffs(frames: Sequence[int | None]) -> str:
     return ", ".join("never" if f is None else f"{f / 1e6:.2f}" for f in frames)
 
 
+def _diff(d: Mapping[str, Any] | None) -> str:
+    if d is None:
+        return "-"
+    return f"{d['diff']:+.3f}" + (f" [{d['low']:+.3f}, {d['high']:+.3f}]" if math.isfinite(d["low"]) else "")
+
+
 def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig, command: str,
              pairs: Mapping[str, Mapping[str, Any]] | None = None) -> str:
-    """The protocol table: one row per config and arm; then the same-seed pairs (:func:`same_seed_pairs`)."""
+    """The protocol table: one row per config and arm; the controls against their reference configs;
+    then the same-seed pairs (:func:`same_seed_pairs`)."""
     lo, hi = (f"{w / 1e6:g}e6" for w in protocol.window)
     lines = [
         "| config | arm | seeds | slow seeds | take-off (1e6 frames) | held-out success | vs height | human coll. | "
@@ -338,9 +382,7 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for config, arms in summary.items():
         for arm, e in arms.items():
-            vs = e.get("vs_height")
-            vs_txt = "-" if vs is None else (f"{vs['diff']:+.3f}" + (
-                f" [{vs['low']:+.3f}, {vs['high']:+.3f}]" if math.isfinite(vs["low"]) else ""))
+            vs_txt = _diff(e.get("vs_height"))
             lines.append(
                 f"| {config} | {arm} | {len(e['seeds'])} ({', '.join(map(str, e['seeds']))}) | "
                 f"{len(e['slow_seeds'])}{' (' + ', '.join(map(str, e['slow_seeds'])) + ')' if e['slow_seeds'] else ''} | "
@@ -352,7 +394,17 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
               f"window: mean over the updates between {lo} and {hi} frames of the success rate of the last "
               f"training episodes; slow: window success <= {protocol.slow_threshold}; take-off: per seed, the first "
               f"frame at which that success reaches {protocol.takeoff_success}. Intervals: Student-t "
-              "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference across seeds.", ""]
+              "across seeds on the logit scale (95 %, inside [0, 1]); vs height: Welch's t interval of the difference "
+              "across seeds" + (" (a control config without `height` runs is compared with its reference's)"
+                                if protocol.controls else "") + ".", ""]
+    controls = [(c, arm, e) for c, arms in summary.items() if c in protocol.controls for arm, e in arms.items()]
+    if controls:
+        lines += ["| control | arm | reference | vs the reference's same arm | vs the reference's height |",
+                  "|---|---|---|---|---|"]
+        for c, arm, e in controls:
+            lines.append(f"| {c} | {arm} | {protocol.controls[c]} | {_diff(e.get('vs_reference'))} | "
+                         f"{_diff(e.get('vs_height'))} |")
+        lines += ["", "Held-out success, Welch's t interval of the difference across seeds.", ""]
     if pairs:
         lines += ["| arm - height, same seed, every config | pairs | arm lower | mean difference [95 % t] | sign test p |",
                   "|---|---|---|---|---|"]
@@ -494,8 +546,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     runs = {c: {a: dict(sorted(merged[c][a].items())) for a in all_arms if a in merged[c]}
             for c in all_configs if c in merged}
     command = "python -m prism_rl.bench robustness " + " ".join(sys.argv[1:] if argv is None else argv)
-    summary = summarise(runs)
-    pairs = same_seed_pairs(runs)
+    summary = summarise(runs, protocol.controls)
+    pairs = same_seed_pairs(runs, protocol.controls)
     payload = {"command": command, "protocol": {f: getattr(protocol, f) for f in ProtocolConfig.FIELDS},
                "summary": summary, "pairs": pairs,
                "runs": {c: {a: {str(s): {k: v for k, v in r.items() if "curve" not in k} for s, r in seeds_.items()}

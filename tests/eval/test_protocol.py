@@ -179,3 +179,34 @@ def test_same_seed_pairs_pool_every_config_and_give_a_sign_test():
     assert e["sign_p"] == pytest.approx(binomtest(2, 2, 0.5).pvalue)  # the tie left out
     assert "| oracle | 3 | 2 | -0.200 [" in markdown({}, ProtocolConfig(TINY), "x", same_seed_pairs(runs))
     assert same_seed_pairs({"a": {"height": {0: run(0.5)}}}) == {}
+
+
+def test_a_control_config_is_read_against_its_reference_and_not_pooled():
+    from prism_rl.eval.protocol import same_seed_pairs
+
+    def run(final):
+        return {"final_success_rate": final, "final_collision_human_rate": 0.1, "final_collision_obstacle_rate": 0.0,
+                "final_timeout_rate": 0.0, "window_success_rate": 0.5, "window_timeout_rate": 0.0,
+                "window_collision_human_rate": 0.0, "slow": False, "takeoff_frames": 1}
+
+    runs = {"ref": {"height": {0: run(0.6), 1: run(0.5)}, "oracle": {0: run(0.4), 1: run(0.2)}},
+            "ctl": {"oracle": {0: run(0.3), 1: run(0.1)}}}
+    controls = {"ctl": "ref"}
+    s = summarise(runs, controls)
+    assert s["ctl"]["oracle"]["vs_height"]["diff"] == pytest.approx(-0.35)     # the reference's height
+    assert s["ctl"]["oracle"]["vs_reference"]["diff"] == pytest.approx(-0.1)   # the reference's oracle
+    assert "vs_reference" not in s["ref"]["oracle"] and "vs_height" not in summarise(runs)["ctl"]["oracle"]
+    pairs = same_seed_pairs(runs, controls)
+    assert pairs["oracle"]["n"] == 2 and [p[0] for p in pairs["oracle"]["pairs"]] == ["ref", "ref"]
+    assert pairs["oracle (ctl)"]["pairs"] == [["ctl", 0, pytest.approx(-0.3)], ["ctl", 1, pytest.approx(-0.4)]]
+    protocol = ProtocolConfig({**TINY, "configs": {"ref": [], "ctl": []}, "controls": controls})
+    text = markdown(s, protocol, "x", pairs)
+    assert "| ctl | oracle | ref | -0.100 [" in text and "| oracle (ctl) | 2 | 2 | -0.350 [" in text
+
+
+@pytest.mark.parametrize("controls", [{"nope": "base"}, {"base": "nope"}, {"base": "base"},
+                                      {"base": "vnorm", "vnorm": "base"}])
+def test_bad_controls_name_the_field(controls):
+    with pytest.raises(ValueError, match="controls=.*must map a control config to another, non-control config"):
+        ProtocolConfig({**TINY, "controls": controls})
+    assert ProtocolConfig(TINY).controls == {}  # optional
