@@ -75,7 +75,6 @@ class ShuffleZ(ShuffleAgentRows):
     def __init__(self, seed: int = 0, z_key: NestedKey = keys.PRISM_Z, valid_key: NestedKey = keys.AGENTS_VALID,
                  id_key: NestedKey = keys.AGENTS_ID, robot_index: int = 0):
         super().__init__([z_key], seed, valid_key, id_key, robot_index)
-        self.z_key = self.entries[0]
 
 
 def make_ablation(name: str, config: AblationConfig | None = None) -> Transform | None:

@@ -323,7 +323,7 @@ def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, An
     from prism_rl.eval.stats import t_interval
 
     controls = controls or {}
-    groups: dict[str, list] = {}
+    groups: dict[tuple[bool, str], list] = {}  # (a control?, row label): pooled arms first
     for config, arms in runs.items():
         height = _height_of(runs, config, controls)
         if height is None:
@@ -331,13 +331,12 @@ def same_seed_pairs(runs: Mapping[str, Mapping[str, Mapping[int, Mapping[str, An
         for arm, seeds in arms.items():
             if arm == "height":
                 continue
-            key = f"{arm} ({config})" if config in controls else arm
+            key = (config in controls, f"{arm} ({config})" if config in controls else arm)
             groups.setdefault(key, []).extend(
                 [config, seed, float(seeds[seed]["final_success_rate"] - height[seed]["final_success_rate"])]
                 for seed in sorted(seeds) if seed in height)
     out: dict[str, dict[str, Any]] = {}
-    for key in sorted(groups, key=lambda k: (" (" in k, k)):
-        pairs = groups[key]
+    for (_, key), pairs in sorted(groups.items()):
         if not pairs:
             continue
         d = np.array([p[2] for p in pairs])
@@ -382,11 +381,10 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for config, arms in summary.items():
         for arm, e in arms.items():
-            vs_txt = _diff(e.get("vs_height"))
             lines.append(
                 f"| {config} | {arm} | {len(e['seeds'])} ({', '.join(map(str, e['seeds']))}) | "
                 f"{len(e['slow_seeds'])}{' (' + ', '.join(map(str, e['slow_seeds'])) + ')' if e['slow_seeds'] else ''} | "
-                f"{_takeoffs(e.get('takeoff_frames', []))} | {_fmt(e['final_success_rate'])} | {vs_txt} | {_fmt(e['final_collision_human_rate'])} | "
+                f"{_takeoffs(e.get('takeoff_frames', []))} | {_fmt(e['final_success_rate'])} | {_diff(e.get('vs_height'))} | {_fmt(e['final_collision_human_rate'])} | "
                 f"{_fmt(e['final_timeout_rate'])} | {_fmt(e['window_success_rate'])} | "
                 f"{_fmt(e['window_timeout_rate'])} | {_fmt(e['window_collision_human_rate'])} |")
     lines += ["", f"{protocol.frames:,} frames per run (`{protocol.regime}` regime); held-out: "
@@ -409,9 +407,9 @@ def markdown(summary: Mapping[str, Mapping[str, Any]], protocol: ProtocolConfig,
         lines += ["| arm - height, same seed, every config | pairs | arm lower | mean difference [95 % t] | sign test p |",
                   "|---|---|---|---|---|"]
         for arm, e in pairs.items():
-            ci = "" if not math.isfinite(e["low"]) else f" [{e['low']:+.3f}, {e['high']:+.3f}]"
+            diff = _diff({"diff": e["mean_diff"], "low": e["low"], "high": e["high"]})
             p = "-" if not math.isfinite(e["sign_p"]) else f"{e['sign_p']:.3f}"
-            lines.append(f"| {arm} | {e['n']} | {e['lower']} | {e['mean_diff']:+.3f}{ci} | {p} |")
+            lines.append(f"| {arm} | {e['n']} | {e['lower']} | {diff} | {p} |")
         lines += ["", "Held-out success of each (config, seed) that the arm and `height` both ran, pooled over the "
                   "configs (different learners); a pair shares the seed, not the initial weights. Sign test: "
                   "two-sided, ties left out.", ""]

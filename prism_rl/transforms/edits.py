@@ -106,14 +106,13 @@ class ShuffleAgentRows(InputEdit):
 
     def _edit(self, td):
         valid, ids = td.get(self.valid_key).to(torch.bool), td.get(self.id_key)
-        for key in self.entries:
-            x = td.get(key)
+        xs = [td.get(key) for key in self.entries]
+        for key, x in zip(self.entries, xs):
             if x.shape[: valid.dim()] != valid.shape or x.dim() > valid.dim() + 1 or ids.shape != valid.shape:
                 raise ValueError(f"{type(self).__name__}: {key} {list(x.shape)} must be [*B, A] or [*B, A, D] with "
                                  f"valid and id [*B, A], got valid {list(valid.shape)}, id {list(ids.shape)}")
         source = self._source(valid, ids)
-        for key in self.entries:
-            x = td.get(key)
+        for key, x in zip(self.entries, xs):
             index = source.to(x.device)
             td.set(key, x.gather(-1, index) if x.dim() == valid.dim()
                    else x.gather(-2, index[..., None].expand_as(x)))
