@@ -124,8 +124,7 @@ class Preflight(_Callback):
             jobs = sweep_jobs(config)
         except _hydra_errors() as err:
             _refuse(_APP.prog, str(err))
-        hydra_overrides = [o for o in OmegaConf.select(config, "hydra.overrides.hydra") or []
-                           if not str(o).startswith("hydra.mode=")]
+        hydra_overrides = [o for o in _raw_overrides(config, "hydra.overrides.hydra") if not o.startswith("hydra.mode=")]
         local = _is_local(config)
         from hydra import compose
 
@@ -138,6 +137,16 @@ class Preflight(_Callback):
             if job_dir is not None:
                 _EXISTING_ANCESTOR[str(job_dir.absolute())] = str(_nearest_existing(job_dir))
             _check_job(_APP, cfg, job_dir, where=f" (job {' '.join(job)})" if job else "", local=local)
+
+
+def _raw_overrides(config, key: str) -> list[str]:
+    """The command line's overrides under ``key`` as typed: an interpolation in a value
+    (``run_name=${policy.variant}_seed${seed}``) stays one, for each job to resolve with its own
+    values, instead of being resolved against the sweep's config (which has none of the swept values)."""
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.select(config, key)
+    return [str(o) for o in (OmegaConf.to_container(node, resolve=False) if node is not None else [])]
 
 
 def sweep_jobs(config) -> list[list[str]]:
@@ -163,7 +172,7 @@ def sweep_jobs(config) -> list[list[str]]:
             if basic:
                 raise
             arguments = []
-    arguments += parser.parse_overrides([str(o) for o in OmegaConf.select(config, "hydra.overrides.task") or []])
+    arguments += parser.parse_overrides(_raw_overrides(config, "hydra.overrides.task"))
     choices: OrderedDict[str, list[str]] = OrderedDict()
     for override in arguments:
         key = override.get_key_element()

@@ -125,6 +125,17 @@ def test_the_sweepers_own_params_are_checked_too(tmp_path, capsys):
     assert _files(tmp_path) == before
 
 
+def test_an_override_that_interpolates_a_swept_key_is_checked_with_each_jobs_value(tmp_path):
+    """``episodes=${seed}`` over ``seed=1,2``: the pre-flight checks each job with its own seed (1 and
+    2), not the sweep's default (0, which ``episodes`` refuses), and the jobs run with those values."""
+    from prism_rl.eval.cli import eval_main
+
+    eval_main(["-m", "variant=goal", "seed=1,2", "episodes=${seed}", f"outputs={tmp_path / 'out'}"])
+    for seed in (1, 2):
+        summary = json.loads((tmp_path / "out" / "table2" / f"goal_none_train_seed{seed}" / "summary.json").read_text())
+        assert summary["episodes"] == seed
+
+
 def test_a_bad_override_hydra_cannot_compose_is_exit_2_and_writes_nothing(tmp_path, capsys):
     from prism_rl.eval.cli import eval_main
 
