@@ -198,6 +198,22 @@ def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monk
     assert TrainConfig.from_dict(saved).ppo.epochs == 4
 
 
+#: the documented command of docs/results_paper/v2 (README "Commands"), per run
+PAPER_V2_COMMAND = ["regime=paper", "ppo=vnorm", "total_frames=4000000", "eval.every=50",
+                    "encoder.checkpoint=docs/results_paper/checkpoints/encoder.pt", "resume=auto", "progress=false"]
+
+
+@pytest.mark.parametrize("run", sorted(p.name for p in (REPO / "docs" / "results_paper" / "v2" / "runs").glob("*_seed*")))
+def test_a_v2_run_composes_from_its_command_to_its_saved_config(run, monkeypatch):
+    monkeypatch.chdir(REPO)
+    saved = json.loads((REPO / "docs" / "results_paper" / "v2" / "runs" / run / "config.json").read_text())
+    variant, seed = run.rsplit("_seed", 1)
+    cfg = compose_config([*PAPER_V2_COMMAND, f"policy={variant}", f"seed={seed}", f"run_name={run}"])
+    effective = flatten_hparams(resolve(cfg, style_dim=128 if variant == "prism" else None).to_dict())
+    assert {k: effective.get(k, "<missing>") for k in flatten_hparams(saved)} == flatten_hparams(saved)
+    assert saved["ppo"]["reward_scaling"] is True and saved["ppo"]["clip_value"] is False
+
+
 # ================================================================== prism-train-encoder
 def _composed_encoder(overrides=(), config_name="train_encoder") -> dict:
     """``conf/<config_name>.yaml`` composed with ``overrides`` and resolved."""
