@@ -180,14 +180,22 @@ def test_the_trainer_reads_the_resolved_sizes_and_leaves_the_config_alone(tmp_pa
 #: the documented command of docs/results_paper (README "Commands", phase 2), per run
 PAPER_COMMAND = ["regime=paper", "ppo=epochs4", "total_frames=4000000", "eval.every=50",
                  "encoder.checkpoint=docs/results_paper/checkpoints/encoder.pt", "resume=auto", "progress=false"]
+#: docs/results_paper/v2's command: the same with the chosen learner
+PAPER_V2_COMMAND = ["ppo=vnorm" if o == "ppo=epochs4" else o for o in PAPER_COMMAND]
+#: published folder -> (its command, what its saved configs must say of the learner)
+PUBLISHED = {"results_paper": (PAPER_COMMAND, {"epochs": 4}),
+             "results_paper/v2": (PAPER_V2_COMMAND, {"reward_scaling": True, "clip_value": False})}
+V2_RUNS = sorted(p.name for p in (REPO / "docs" / "results_paper" / "v2" / "runs").glob("*_seed*"))
 
 
-@pytest.mark.parametrize("run", ["height_seed0", "oracle_seed1", "prism_seed0"])
-def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monkeypatch):
+@pytest.mark.parametrize("folder, run", [*(("results_paper", r) for r in ("height_seed0", "oracle_seed1", "prism_seed0")),
+                                         *(("results_paper/v2", r) for r in V2_RUNS)])
+def test_a_published_run_composes_from_its_command_to_its_saved_config(folder, run, monkeypatch):
     monkeypatch.chdir(REPO)  # the command is run from the checkout (the encoder path is relative)
-    saved = json.loads((REPO / "docs" / "results_paper" / "runs" / run / "config.json").read_text())
+    command, learner = PUBLISHED[folder]
+    saved = json.loads((REPO / "docs" / folder / "runs" / run / "config.json").read_text())
     variant, seed = run.rsplit("_seed", 1)
-    cfg = compose_config([*PAPER_COMMAND, f"policy={variant}", f"seed={seed}", f"run_name={run}"])
+    cfg = compose_config([*command, f"policy={variant}", f"seed={seed}", f"run_name={run}"])
     effective = flatten_hparams(resolve(cfg, style_dim=128 if variant == "prism" else None).to_dict())
     old = flatten_hparams(saved)
     assert {k: effective.get(k, "<missing>") for k in old} == old
@@ -195,23 +203,8 @@ def test_a_published_run_composes_from_its_command_to_its_saved_config(run, monk
     newer = {k: effective[k] for k in set(effective) - set(old)}
     assert newer == {k: v for k, v in flatten_hparams(TrainConfig().to_dict()).items() if k in newer}
     # and the saved config itself validates as a TrainConfig (the evaluation of older checkpoints reads it)
-    assert TrainConfig.from_dict(saved).ppo.epochs == 4
-
-
-#: the documented command of docs/results_paper/v2 (README "Commands"), per run
-PAPER_V2_COMMAND = ["regime=paper", "ppo=vnorm", "total_frames=4000000", "eval.every=50",
-                    "encoder.checkpoint=docs/results_paper/checkpoints/encoder.pt", "resume=auto", "progress=false"]
-
-
-@pytest.mark.parametrize("run", sorted(p.name for p in (REPO / "docs" / "results_paper" / "v2" / "runs").glob("*_seed*")))
-def test_a_v2_run_composes_from_its_command_to_its_saved_config(run, monkeypatch):
-    monkeypatch.chdir(REPO)
-    saved = json.loads((REPO / "docs" / "results_paper" / "v2" / "runs" / run / "config.json").read_text())
-    variant, seed = run.rsplit("_seed", 1)
-    cfg = compose_config([*PAPER_V2_COMMAND, f"policy={variant}", f"seed={seed}", f"run_name={run}"])
-    effective = flatten_hparams(resolve(cfg, style_dim=128 if variant == "prism" else None).to_dict())
-    assert {k: effective.get(k, "<missing>") for k in flatten_hparams(saved)} == flatten_hparams(saved)
-    assert saved["ppo"]["reward_scaling"] is True and saved["ppo"]["clip_value"] is False
+    ppo = TrainConfig.from_dict(saved).ppo
+    assert {k: getattr(ppo, k) for k in learner} == learner
 
 
 # ================================================================== prism-train-encoder
